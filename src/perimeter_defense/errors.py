@@ -1,0 +1,37 @@
+"""The one exception type the package raises for bad user input.
+
+The CLI turns it into a one-line message and exit code 2; library users can catch it
+as a ``ValueError``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+class PerimeterDefenseError(ValueError):
+    """A user-facing error: bad input, a malformed file, an unknown name."""
+
+
+def check_finite(name: str, values: np.ndarray) -> None:
+    """Raise if ``values`` holds NaN or an infinity, naming the first bad entry."""
+    bad = ~np.isfinite(values)
+    if bad.any():
+        index = tuple(int(i) for i in np.argwhere(bad)[0])
+        raise PerimeterDefenseError(
+            f"{name} must be finite; entry {index} is {values[index]!r}"
+        )
+
+
+def check_shape(name: str, values: np.ndarray, last: int) -> None:
+    """Raise unless ``values`` has at least two dimensions and a last one of size ``last``."""
+    if values.ndim < 2 or values.shape[-1] != last:
+        raise PerimeterDefenseError(
+            f"{name} must have shape (..., n, {last}); got {tuple(values.shape)}"
+        )
+
+
+def check_positive(name: str, value: float) -> None:
+    """Raise unless ``value`` is a finite number greater than zero."""
+    if not np.isfinite(value) or value <= 0:
+        raise PerimeterDefenseError(f"{name} must be a positive finite number; got {value!r}")

@@ -1,0 +1,90 @@
+"""The centralised expert: maximum matching of defenders to intruders (seed section 3.4, eq. 5).
+
+The expert wants, lexicographically, the most strongly assigned pairs (``p* < 0``) and then
+the smallest value of the game ``V = sum p*`` over them. Both goals fold into one linear
+assignment with cost ``p - M`` on negative pairs and ``0`` elsewhere, where ``M`` exceeds any
+possible difference in ``V``: every extra negative pair is then worth more than any payoff sum.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from .errors import PerimeterDefenseError
+
+
+def expert_assignment(payoffs: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
+    """Target intruder of each defender under the expert's maximum matching.
+
+    Args:
+        payoffs: payoff ``p*`` of each pair; ``+inf`` or NaN marks a pair that is not allowed.
+        mask: optional boolean array, ``True`` where a pair is allowed.
+
+    Shapes:
+        payoffs: ``(n, m)``; mask: ``(n, m)``; returns ``(n,)`` int, the intruder index of each
+        defender's strongly assigned pair, ``-1`` for defenders left without one.
+    """
+    payoffs = np.asarray(payoffs, dtype=float)
+    if payoffs.ndim != 2:
+        raise PerimeterDefenseError(f"payoffs must have shape (n, m); got {payoffs.shape}")
+    allowed = np.isfinite(payoffs) & (payoffs < 0)
+    if mask is not None:
+        mask = np.asarray(mask, dtype=bool)
+        if mask.shape != payoffs.shape:
+            raise PerimeterDefenseError(
+                f"mask shape {mask.shape} does not match payoffs shape {payoffs.shape}"
+            )
+        allowed &= mask
+    targets = np.full(payoffs.shape[0], -1, dtype=np.int64)
+    rows = np.flatnonzero(allowed.any(axis=1))
+    cols = np.flatnonzero(allowed.any(axis=0))
+    if rows.size == 0:
+        return targets
+    # only defenders and intruders with at least one negative pair can take part
+    sub_allowed = allowed[np.ix_(rows, cols)]
+    sub = np.where(sub_allowed, payoffs[np.ix_(rows, cols)], 0.0)
+    big = 1.0 + 2.0 * min(sub.shape) * float(np.abs(sub).max())
+    cost = np.where(sub_allowed, sub - big, 0.0)
+    r, c = linear_sum_assignment(cost)
+    keep = sub_allowed[r, c]
+    targets[rows[r[keep]]] = cols[c[keep]]
+    return targets
+
+
+def brute_force_assignment(payoffs: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
+    """The obvious expert: enumerate every matching. A test reference; exponential in ``n``."""
+    payoffs = np.asarray(payoffs, dtype=float)
+    n, m = payoffs.shape
+    allowed = np.isfinite(payoffs) & (payoffs < 0)
+    if mask is not None:
+        allowed &= np.asarray(mask, dtype=bool)
+    best_score = (0, 0.0)
+    best_targets = np.full(n, -1, dtype=np.int64)
+    current = np.full(n, -1, dtype=np.int64)
+    used = np.zeros(m, dtype=bool)
+
+    def search(i: int, count: int, value: float) -> None:
+        nonlocal best_score, best_targets
+        if i == n:
+            if count > best_score[0] or (count == best_score[0] and value < best_score[1] - 1e-12):
+                best_score, best_targets = (count, value), current.copy()
+            return
+        current[i] = -1
+        search(i + 1, count, value)
+        for j in range(m):
+            if allowed[i, j] and not used[j]:
+                used[j], current[i] = True, j
+                search(i + 1, count + 1, value + payoffs[i, j])
+                used[j], current[i] = False, -1
+
+    search(0, 0, 0.0)
+    return best_targets
+
+
+def matching_score(payoffs: np.ndarray, targets: np.ndarray) -> tuple[int, float]:
+    """``(number of strongly assigned pairs, value of the game V)`` of an assignment (seed eq. 5)."""
+    chosen = targets >= 0
+    values = payoffs[np.flatnonzero(chosen), targets[chosen]]
+    negative = values[values < 0]
+    return int(negative.size), float(negative.sum())

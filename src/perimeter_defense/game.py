@@ -1,0 +1,425 @@
+"""The batched N-vs-M game (GAME.md section 3): ``B`` games stepped together.
+
+State is batch-first: defenders ``(B, N, 2)`` as ``[azimuth, elevation]`` on the dome,
+intruders ``(B, M, 2)`` as ground ``[x, y]``, alive masks ``(B, N)`` and ``(B, M)``. A step is
+vectorised over games and agents; only the rare capture events are resolved pair by pair.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from .errors import PerimeterDefenseError, check_positive
+from .geometry import dome_to_cartesian, solve_pairs
+from .perception import Observation, PerceptionConfig, observe
+from .scenarios import Scenario
+
+if TYPE_CHECKING:
+    from .policies import Policy
+
+#: Intruder strategies (GAME.md section 3).
+INTRUDER_STRATEGIES = ("matched", "threat", "radial")
+
+ACTIVE, CAPTURED, INTRUDED, UNRESOLVED = 0, 1, 2, 3
+
+
+@dataclass(frozen=True)
+class GameConfig:
+    """Rules and integration settings of the N-vs-M game."""
+
+    defender_speed: float = 1.0
+    """v_D, along the dome surface (m/s)."""
+    intruder_speed: float = 1.0
+    """v_A, on the ground (m/s)."""
+    capture_radius: float = 0.02
+    """eps: 3-D distance at which a defender and an intruder consume each other (m)."""
+    dt: float = 0.01
+    """Time step (s); must satisfy max(v_D, v_A) * dt <= eps / 2 so no capture is stepped over."""
+    t_max: float | None = None
+    """Horizon (s); default 20 R / v_A, beyond any straight run from the arena to the dome."""
+    intruder_strategy: str = "matched"
+    """How intruders pick their breaching point: matched, threat or radial."""
+    replan_every: int = 1
+    """Re-run the policy every this many steps (and right after any capture or intrusion)."""
+
+    def __post_init__(self) -> None:
+        for name in ("defender_speed", "intruder_speed", "capture_radius", "dt"):
+            check_positive(name, getattr(self, name))
+        if self.t_max is not None:
+            check_positive("t_max", self.t_max)
+        if max(self.defender_speed, self.intruder_speed) * self.dt > self.capture_radius / 2:
+            raise PerimeterDefenseError(
+                f"dt={self.dt!r} is too large: max(v_D, v_A) * dt must be at most "
+                f"capture_radius / 2 = {self.capture_radius / 2!r}"
+            )
+        if self.intruder_strategy not in INTRUDER_STRATEGIES:
+            raise PerimeterDefenseError(
+                f"unknown intruder strategy {self.intruder_strategy!r}; choose one of "
+                f"{', '.join(INTRUDER_STRATEGIES)}"
+            )
+        if not isinstance(self.replan_every, int) or self.replan_every < 1:
+            raise PerimeterDefenseError(f"replan_every must be an integer >= 1; got {self.replan_every!r}")
+
+    @property
+    def speed_ratio(self) -> float:
+        """nu = v_A / v_D."""
+        return self.intruder_speed / self.defender_speed
+
+
+@dataclass
+class GameResult:
+    """Outcome of a batch of games.
+
+    Shapes:
+        captures, intrusions, unresolved, steps: ``(B,)`` int; time: ``(B,)`` float;
+        outcome: ``(B, M)`` (``CAPTURED``, ``INTRUDED`` or ``UNRESOLVED``);
+        captured_by: ``(B, M)`` defender index or ``-1``; final positions as in :class:`Game`.
+    """
+
+    captures: np.ndarray
+    intrusions: np.ndarray
+    unresolved: np.ndarray
+    steps: np.ndarray
+    time: np.ndarray
+    outcome: np.ndarray
+    captured_by: np.ndarray
+    defenders: np.ndarray
+    intruders: np.ndarray
+    radius: float
+    history: list[Snapshot] = field(default_factory=list)
+
+    def summary(self) -> dict[str, object]:
+        """Totals over the batch and one entry per game, JSON-ready."""
+        per_game = [
+            {
+                "captures": int(self.captures[k]),
+                "intrusions": int(self.intrusions[k]),
+                "unresolved": int(self.unresolved[k]),
+                "steps": int(self.steps[k]),
+                "time": float(self.time[k]),
+            }
+            for k in range(len(self.captures))
+        ]
+        return {
+            "captures": int(self.captures.sum()),
+            "intrusions": int(self.intrusions.sum()),
+            "unresolved": int(self.unresolved.sum()),
+            "steps": int(self.steps.sum()),
+            "time": float(self.time.sum()),
+            "games": per_game,
+        }
+
+
+@dataclass
+class Snapshot:
+    """One recorded instant of game 0 of a batch, for pictures and animations."""
+
+    time: float
+    defenders: np.ndarray
+    intruders: np.ndarray
+    defender_alive: np.ndarray
+    intruder_alive: np.ndarray
+    breaching: np.ndarray
+    """``(M,)`` azimuth of each intruder's current breaching point (NaN when it has none)."""
+    defender_targets: np.ndarray
+
+
+class Game:
+    """A batch of ``B`` N-vs-M games, advanced one step at a time.
+
+    Attributes:
+        defenders: ``(B, N, 2)`` azimuth and elevation.
+        intruders: ``(B, M, 2)`` ground position.
+        defender_alive: ``(B, N)``; intruder_alive: ``(B, M)``.
+        outcome: ``(B, M)``; captured_by: ``(B, M)``; steps ``(B,)``; time ``(B,)``.
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        config: GameConfig = GameConfig(),
+        perception: PerceptionConfig = PerceptionConfig(),
+    ) -> None:
+        self.config = config
+        self.perception_config = perception
+        self.radius = float(scenario.radius)
+        self.defenders = scenario.defenders.copy()
+        self.intruders = scenario.intruders.copy()
+        b, n = self.defenders.shape[:2]
+        m = self.intruders.shape[1]
+        self.defender_alive = np.ones((b, n), dtype=bool)
+        self.intruder_alive = np.ones((b, m), dtype=bool)
+        self.outcome = np.full((b, m), ACTIVE, dtype=np.int8)
+        self.captured_by = np.full((b, m), -1, dtype=np.int64)
+        self.steps = np.zeros(b, dtype=np.int64)
+        self.time = np.zeros(b)
+        self.t_max = config.t_max if config.t_max is not None else 20 * self.radius / config.intruder_speed
+        self.breaching = np.full((b, m), np.nan)
+        self.defender_breaching = np.full((b, n), np.nan)
+        self._cache: dict[str, object] = {}
+
+    @property
+    def batch(self) -> int:
+        return int(self.defenders.shape[0])
+
+    @property
+    def done(self) -> np.ndarray:
+        """``(B,)`` bool: no intruder alive, or the horizon reached."""
+        return ~self.intruder_alive.any(axis=1) | (self.time >= self.t_max - 1e-9)
+
+    # -- quantities shared by the policies and the intruders within one step ----------------
+    def payoffs(self) -> np.ndarray:
+        """``(B, N, M)`` payoff of every pair of alive agents, ``+inf`` where either is dead."""
+        if "payoffs" not in self._cache:
+            _, p = solve_pairs(self.defenders[:, :, None, :], self.intruders[:, None, :, :],
+                               self.radius, self.config.speed_ratio, validate=False)
+            alive = self.defender_alive[:, :, None] & self.intruder_alive[:, None, :]
+            self._cache["payoffs"] = np.where(alive, p, np.inf)
+        return self._cache["payoffs"]  # type: ignore[return-value]
+
+    def observation(self) -> Observation:
+        """Perception of every defender at the current state (GAME.md section 5)."""
+        if "observation" not in self._cache:
+            self._cache["observation"] = observe(
+                self.defenders, self.intruders, self.radius, self.defender_alive,
+                self.intruder_alive, self.perception_config,
+            )
+        return self._cache["observation"]  # type: ignore[return-value]
+
+    # -- dynamics -------------------------------------------------------------------------
+    def intruder_opponents(self, targets: np.ndarray) -> np.ndarray:
+        """``(B, M)`` the defender each intruder plays against, ``-1`` for none (runs radially)."""
+        strategy = self.config.intruder_strategy
+        b, m = self.intruder_alive.shape
+        if strategy == "radial" or self.defenders.shape[1] == 0:
+            return np.full((b, m), -1, dtype=np.int64)
+        p = self.payoffs()
+        threat = np.argmin(p, axis=1)  # most threatening defender: lowest payoff
+        has_any = np.isfinite(np.min(p, axis=1))
+        opponents = np.where(has_any, threat, -1)
+        if strategy == "matched":
+            chosen = (targets[:, :, None] == np.arange(m)[None, None, :]) & np.isfinite(p)
+            matched_p = np.where(chosen, p, np.inf)
+            has_match = chosen.any(axis=1)
+            opponents = np.where(has_match, np.argmin(matched_p, axis=1), opponents)
+        return opponents
+
+    def step(self, targets: np.ndarray, opponents: np.ndarray | None = None) -> np.ndarray:
+        """Advance every unfinished game by ``dt``.
+
+        Args:
+            targets: ``(B, N)`` target intruder of each defender, ``-1`` to hold.
+            opponents: ``(B, M)`` defender each intruder plays against; default from the
+                intruder strategy.
+
+        Returns:
+            ``(B,)`` bool, games in which an agent was consumed this step.
+        """
+        cfg = self.config
+        b, n = self.defender_alive.shape
+        m = self.intruder_alive.shape[1]
+        targets = np.asarray(targets, dtype=np.int64)
+        if targets.shape != (b, n):
+            raise PerimeterDefenseError(f"targets must have shape {(b, n)}; got {targets.shape}")
+        active = ~self.done
+        if opponents is None:
+            opponents = self.intruder_opponents(targets)
+        nu = cfg.speed_ratio
+        bi = np.arange(b)[:, None]
+
+        # 3. defenders: toward the optimal breaching point of (defender, target)
+        moving = (targets >= 0) & self.defender_alive & active[:, None]
+        moving &= self.intruder_alive[bi, np.maximum(targets, 0)]
+        theta_d = np.full((b, n), np.nan)
+        if moving.any():
+            pb, pi = np.nonzero(moving)
+            th, _ = solve_pairs(self.defenders[pb, pi], self.intruders[pb, targets[pb, pi]],
+                                self.radius, nu, validate=False)
+            theta_d[pb, pi] = th
+        # 4. intruders: toward their breaching point (computed before anyone moves)
+        live = self.intruder_alive & active[:, None]
+        theta_a = np.arctan2(self.intruders[..., 1], self.intruders[..., 0])  # radial default
+        has_opp = (opponents >= 0) & live
+        if has_opp.any():
+            ob, oj = np.nonzero(has_opp)
+            th, _ = solve_pairs(self.defenders[ob, opponents[ob, oj]], self.intruders[ob, oj],
+                                self.radius, nu, validate=False)
+            theta_a[ob, oj] = th
+        self.breaching = np.where(live, theta_a, np.nan)
+        self.defender_breaching = theta_d
+
+        self.defenders = np.where(moving[..., None],
+                                  _move_on_dome(self.defenders, theta_d, cfg.defender_speed * cfg.dt
+                                                / self.radius), self.defenders)
+        new_int, reached = _move_on_ground(self.intruders, theta_a, self.radius,
+                                           cfg.intruder_speed * cfg.dt)
+        self.intruders = np.where(live[..., None], new_int, self.intruders)
+        reached &= live
+
+        # 5. captures, one-to-one, nearest pairs first
+        event = np.zeros(b, dtype=bool)
+        if n and m:
+            d_xyz = dome_to_cartesian(self.defenders, self.radius)
+            a_xyz = np.concatenate([self.intruders, np.zeros((b, m, 1))], axis=-1)
+            close = self.defender_alive[:, :, None] & live[:, None, :]
+            dist = np.linalg.norm(d_xyz[:, :, None, :] - a_xyz[:, None, :, :], axis=-1)
+            close &= dist <= cfg.capture_radius
+            if close.any():
+                cb, ci, cj = np.nonzero(close)
+                for k in np.argsort(dist[cb, ci, cj], kind="stable"):
+                    g, i, j = cb[k], ci[k], cj[k]
+                    if self.defender_alive[g, i] and self.intruder_alive[g, j]:
+                        self.defender_alive[g, i] = False
+                        self.intruder_alive[g, j] = False
+                        self.outcome[g, j] = CAPTURED
+                        self.captured_by[g, j] = i
+                        event[g] = True
+        # 6. intrusions
+        r = np.hypot(self.intruders[..., 0], self.intruders[..., 1])
+        intruded = self.intruder_alive & live & (reached | (r <= self.radius * (1 + 1e-12)))
+        self.intruder_alive &= ~intruded
+        self.outcome[intruded] = INTRUDED
+        event |= intruded.any(axis=1)
+
+        self.steps += active
+        self.time = np.where(active, self.steps * cfg.dt, self.time)
+        self._cache.clear()
+        return event
+
+    def snapshot(self, targets: np.ndarray | None = None) -> Snapshot:
+        """The current instant of game 0."""
+        n = self.defenders.shape[1]
+        return Snapshot(
+            float(self.time[0]), self.defenders[0].copy(), self.intruders[0].copy(),
+            self.defender_alive[0].copy(), self.intruder_alive[0].copy(),
+            self.breaching[0].copy(),
+            (targets[0].copy() if targets is not None else np.full(n, -1)),
+        )
+
+    def result(self, history: list[Snapshot] | None = None) -> GameResult:
+        """Outcome so far; intruders still alive are reported as unresolved."""
+        outcome = np.where(self.outcome == ACTIVE, UNRESOLVED, self.outcome).astype(np.int8)
+        return GameResult(
+            captures=(outcome == CAPTURED).sum(1), intrusions=(outcome == INTRUDED).sum(1),
+            unresolved=(outcome == UNRESOLVED).sum(1), steps=self.steps.copy(),
+            time=self.time.copy(), outcome=outcome, captured_by=self.captured_by.copy(),
+            defenders=self.defenders.copy(), intruders=self.intruders.copy(), radius=self.radius,
+            history=history or [],
+        )
+
+
+def _move_on_dome(defenders: np.ndarray, target_azimuth: np.ndarray, angle: float) -> np.ndarray:
+    """Rotate each defender by ``angle`` (radians of arc) toward the base point at ``target_azimuth``.
+
+    Great-circle motion; a defender on the base circle stays on it because the great circle
+    through two base points is the base circle itself.
+
+    Shapes:
+        defenders ``(..., 2)``, target_azimuth ``(...)`` -> ``(..., 2)``.
+    """
+    d = dome_to_cartesian(defenders, 1.0)
+    t = np.nan_to_num(target_azimuth)
+    goal = np.stack([np.cos(t), np.sin(t), np.zeros_like(t)], axis=-1)
+    cos_omega = np.clip(np.sum(d * goal, axis=-1), -1.0, 1.0)
+    omega = np.arccos(cos_omega)
+    # tangent direction toward the goal; for an antipodal goal, go over the top of the dome
+    tangent = goal - cos_omega[..., None] * d
+    norm = np.linalg.norm(tangent, axis=-1, keepdims=True)
+    up = np.zeros_like(d)
+    up[..., 2] = 1.0
+    tangent = np.where(norm > 1e-12, tangent / np.maximum(norm, 1e-300), up)
+    step = np.minimum(angle, omega)[..., None]
+    new = np.cos(step) * d + np.sin(step) * tangent
+    new = np.where((omega <= angle)[..., None], goal, new)
+    new /= np.linalg.norm(new, axis=-1, keepdims=True)
+    psi = np.arctan2(new[..., 1], new[..., 0])
+    phi = np.arcsin(np.clip(new[..., 2], 0.0, 1.0))
+    return np.stack([psi, phi], axis=-1)
+
+
+def _move_on_ground(
+    intruders: np.ndarray, target_azimuth: np.ndarray, radius: float, distance: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Move each intruder ``distance`` straight toward its breaching point.
+
+    Returns the new positions ``(..., 2)`` and ``(...)`` bool, breaching point reached.
+    """
+    goal = radius * np.stack([np.cos(target_azimuth), np.sin(target_azimuth)], axis=-1)
+    offset = goal - intruders
+    gap = np.linalg.norm(offset, axis=-1)
+    reached = gap <= distance
+    direction = offset / np.maximum(gap, 1e-300)[..., None]
+    new = np.where(reached[..., None], goal, intruders + distance * direction)
+    return new, reached
+
+
+def play(
+    scenario: Scenario,
+    policy: Policy,
+    config: GameConfig = GameConfig(),
+    perception: PerceptionConfig = PerceptionConfig(),
+    seed: int = 0,
+    record: bool = False,
+    record_every: int = 1,
+    progress: bool = False,
+) -> GameResult:
+    """Play a batch of games to the end with one policy.
+
+    Args:
+        scenario: initial configurations (``B`` games).
+        policy: the defenders' policy (see :mod:`perimeter_defense.policies`).
+        config: rules.
+        perception: sensing and communication.
+        seed: seed of the policy's own randomness (the random policy).
+        record: keep snapshots of game 0 for pictures.
+        record_every: keep one snapshot every this many steps.
+        progress: show a progress bar over simulated time.
+    """
+    if scenario.overrides:
+        config = _apply_overrides(config, scenario.overrides)
+    game = Game(scenario, config, perception)
+    policy.reset(game, np.random.default_rng(seed))
+    history: list[Snapshot] = []
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=round(game.t_max, 2), unit="s", desc=f"{policy.name}", leave=False)
+    targets = np.full(game.defender_alive.shape, -1, dtype=np.int64)
+    opponents = None
+    replan = True
+    since = 0
+    while not game.done.all():
+        if replan or since >= config.replan_every:
+            targets = policy.act(game)
+            opponents = game.intruder_opponents(targets)
+            since = 0
+        if record and int(game.steps[0]) % record_every == 0:
+            history.append(game.snapshot(targets))
+        event = game.step(targets, opponents)
+        since += 1
+        replan = bool(event.any())
+        if bar is not None:
+            bar.n = round(float(game.time.max()), 2)
+            bar.refresh()
+    if bar is not None:
+        bar.close()
+    if record:
+        history.append(game.snapshot(targets))
+    return game.result(history)
+
+
+def _apply_overrides(config: GameConfig, overrides: dict[str, float]) -> GameConfig:
+    from dataclasses import replace
+
+    changes: dict[str, float] = {}
+    if "capture_radius" in overrides:
+        changes["capture_radius"] = overrides["capture_radius"]
+    if "dt" in overrides:
+        changes["dt"] = overrides["dt"]
+    if "speed_ratio" in overrides:
+        changes["intruder_speed"] = overrides["speed_ratio"] * config.defender_speed
+    return replace(config, **changes)

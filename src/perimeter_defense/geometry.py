@@ -1,0 +1,341 @@
+"""The one-on-one hemisphere game: target times, payoff, optimal breaching point.
+
+Conventions (GAME.md sections 1-2): a defender is ``[azimuth, elevation]`` on the dome of
+radius ``R``; an intruder is a ground point ``[x, y]``. A breaching angle ``theta`` is measured
+from the defender's azimuth, so the breaching point is at absolute azimuth ``psi_D + theta``.
+Times are in units where the defender's speed is 1 and the intruder's is ``nu`` (the speed ratio).
+
+The seed's governing equations (1)-(2) are the stationarity condition of the payoff (3). They
+can have three roots on the visible arc, so the solver does not root-find from one guess: it
+scans a grid over the far half of the visible arc (where the global maximum lies) and then
+polishes the best grid point with a bracketed root search of ``dp/dtheta`` (Illinois method),
+keeping whichever is larger.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from .errors import PerimeterDefenseError, check_finite, check_positive, check_shape
+
+#: Points of the coarse scan over the far half of the visible arc, radial point included.
+GRID_POINTS = 9
+_ROOT_TOL = 1e-13
+_ROOT_ITERS = 60
+
+
+def wrap_angle(angle: np.ndarray | float) -> np.ndarray:
+    """Wrap angles to ``(-pi, pi]``."""
+    wrapped = np.pi - np.mod(np.pi - np.asarray(angle, dtype=float), 2 * np.pi)
+    return wrapped
+
+
+def dome_to_cartesian(defenders: np.ndarray, radius: float) -> np.ndarray:
+    """Cartesian positions of points on the dome.
+
+    Shapes:
+        defenders: ``(..., 2)`` of ``[azimuth, elevation]`` -> ``(..., 3)``.
+    """
+    psi, phi = defenders[..., 0], defenders[..., 1]
+    cos_phi = np.cos(phi)
+    return radius * np.stack([cos_phi * np.cos(psi), cos_phi * np.sin(psi), np.sin(phi)], axis=-1)
+
+
+@numba.njit(cache=True, inline="always")
+def _payoff_at(theta: float, cos_phi: float, psi: float, rho: float, nu: float) -> float:
+    # seed eq. (3), in units of R / v_D: great-circle arc minus the intruder's straight run
+    tau_d = math.acos(cos_phi * math.cos(theta))
+    tau_a = math.sqrt(max(rho * rho + 1.0 - 2.0 * rho * math.cos(psi - theta), 0.0)) / nu
+    return tau_d - tau_a
+
+
+@numba.njit(cache=True, inline="always")
+def _payoff_slope(theta: float, cos_phi: float, psi: float, rho: float, nu: float) -> float:
+    # dp/dtheta; its zeros are the seed's governing equations (1)-(2)
+    c = cos_phi * math.cos(theta)
+    d_tau_d = cos_phi * math.sin(theta) / math.sqrt(max(1.0 - c * c, 1e-300))
+    dist = math.sqrt(max(rho * rho + 1.0 - 2.0 * rho * math.cos(psi - theta), 1e-300))
+    d_tau_a = -rho * math.sin(psi - theta) / dist / nu
+    return d_tau_d - d_tau_a
+
+
+@numba.njit(cache=True)
+def _root_of_slope(a: float, b: float, fa: float, fb: float, cos_phi, psi, rho, nu) -> float:
+    """Zero of the slope in ``[a, b]`` given ``fa > 0 > fb`` (Illinois regula falsi)."""
+    side = 0
+    c = 0.5 * (a + b)
+    for _ in range(_ROOT_ITERS):
+        c = (a * fb - b * fa) / (fb - fa)
+        if not (a < c < b):
+            c = 0.5 * (a + b)
+        fc = _payoff_slope(c, cos_phi, psi, rho, nu)
+        if fc == 0.0 or b - a < _ROOT_TOL:
+            break
+        if fc > 0.0:
+            a, fa = c, fc
+            if side == -1:
+                fb *= 0.5
+            side = -1
+        else:
+            b, fb = c, fc
+            if side == 1:
+                fa *= 0.5
+            side = 1
+    return c
+
+
+@numba.njit(cache=True)
+def _solve_relative(cos_phi: float, psi: float, rho: float, nu: float):
+    """Optimal relative breaching angle and payoff (units of R / v_D) for one pair."""
+    if rho <= 1.0:
+        # on the base circle: the only visible point is right under the intruder
+        return psi, _payoff_at(psi, cos_phi, psi, 1.0, nu)
+    # The optimum lies on the far side of the intruder from the defender: mirroring a near-side
+    # theta about psi keeps tau_A and does not shorten the defender's arc. psi = 0 and psi = pi
+    # are ties between the sides; the positive side is taken.
+    # The payoff is mirror-symmetric (theta, psi) -> (-theta, -psi): solve for psi >= 0.
+    if psi < 0.0:
+        theta, p = _solve_relative(cos_phi, -psi, rho, nu)
+        return -theta, p
+    half = math.acos(1.0 / rho)
+    lo = psi
+    step = half / (GRID_POINTS - 1)
+    best_k = 0
+    best_p = -math.inf
+    for k in range(GRID_POINTS):
+        p = _payoff_at(lo + k * step, cos_phi, psi, rho, nu)
+        if p > best_p:
+            best_p = p
+            best_k = k
+    best_theta = lo + best_k * step
+    if step == 0.0:
+        return best_theta, best_p
+    # polish: the maximum of the bracket [theta_{k-1}, theta_{k+1}] is either a zero of the
+    # slope on the uphill side of the best grid point, or an end of the visible arc
+    slope_mid = _payoff_slope(best_theta, cos_phi, psi, rho, nu)
+    candidate = best_theta
+    if slope_mid > 0.0:
+        if best_k < GRID_POINTS - 1:
+            b = best_theta + step
+            fb = _payoff_slope(b, cos_phi, psi, rho, nu)
+            candidate = _root_of_slope(best_theta, b, slope_mid, fb, cos_phi, psi, rho, nu) \
+                if fb < 0.0 else b
+    elif slope_mid < 0.0:
+        if best_k > 0:
+            a = best_theta - step
+            fa = _payoff_slope(a, cos_phi, psi, rho, nu)
+            candidate = _root_of_slope(a, best_theta, fa, slope_mid, cos_phi, psi, rho, nu) \
+                if fa > 0.0 else a
+    p = _payoff_at(candidate, cos_phi, psi, rho, nu)
+    if p >= best_p:
+        return candidate, p
+    return best_theta, best_p
+
+
+@numba.njit(cache=True)
+def _solve_flat(psi_d, phi_d, psi_a, rho, nu, theta_out, payoff_out):
+    for i in range(psi_d.shape[0]):
+        rel = psi_a[i] - psi_d[i]
+        # wrap to (-pi, pi] so the scan and the tie at psi = +-pi are deterministic
+        rel = math.pi - ((math.pi - rel) % (2.0 * math.pi))
+        theta, p = _solve_relative(math.cos(phi_d[i]), rel, rho[i], nu)
+        theta_out[i] = psi_d[i] + theta
+        payoff_out[i] = p
+
+
+@numba.njit(cache=True)
+def _radial_bound_flat(psi_d, phi_d, psi_a, rho, nu, out):
+    # payoff at theta = psi, a lower bound on the optimum p* (the intruder may do better)
+    for i in range(psi_d.shape[0]):
+        rel = psi_a[i] - psi_d[i]
+        out[i] = math.acos(math.cos(phi_d[i]) * math.cos(rel)) - max(rho[i] - 1.0, 0.0) / nu
+
+
+def _validate(defenders: np.ndarray, intruders: np.ndarray, radius: float, speed_ratio: float):
+    check_positive("radius", radius)
+    check_positive("speed_ratio", speed_ratio)
+    check_finite("defenders", defenders)
+    check_finite("intruders", intruders)
+    elevation = defenders[..., 1]
+    if elevation.size and (elevation.min() < 0 or elevation.max() > np.pi / 2):
+        bad = elevation[(elevation < 0) | (elevation > np.pi / 2)].flat[0]
+        raise PerimeterDefenseError(f"defender elevation must lie in [0, pi/2]; got {bad!r}")
+    r = np.hypot(intruders[..., 0], intruders[..., 1])
+    inside = r < radius * (1 - 1e-9)
+    if inside.any():
+        raise PerimeterDefenseError(
+            f"intruder at distance {r[inside].flat[0]!r} is inside the dome of radius {radius!r}"
+        )
+
+
+def solve_pairs(
+    defenders: np.ndarray,
+    intruders: np.ndarray,
+    radius: float,
+    speed_ratio: float = 1.0,
+    validate: bool = True,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Optimal breaching azimuth and payoff of element-wise defender-intruder pairs.
+
+    Args:
+        defenders: ``[azimuth, elevation]`` in radians.
+        intruders: ground ``[x, y]``, outside the dome or on its base circle.
+        radius: dome radius ``R``.
+        speed_ratio: ``nu = v_A / v_D``.
+        validate: check the inputs (the game's inner loop skips this).
+
+    Shapes:
+        defenders: ``(..., 2)``, intruders: ``(..., 2)``, broadcast together to ``(...)``.
+        Returns two arrays of that shape: absolute breaching azimuth in ``(-pi, pi]`` and
+        payoff ``p* = tau_D - tau_A`` in time units with ``v_D = 1``.
+    """
+    defenders = np.asarray(defenders, dtype=float)
+    intruders = np.asarray(intruders, dtype=float)
+    if defenders.shape[-1:] != (2,) or intruders.shape[-1:] != (2,):
+        raise PerimeterDefenseError(
+            f"defenders and intruders must end in a dimension of size 2; got "
+            f"{defenders.shape} and {intruders.shape}"
+        )
+    if validate:
+        _validate(defenders, intruders, radius, speed_ratio)
+    try:
+        shape = np.broadcast_shapes(defenders.shape[:-1], intruders.shape[:-1])
+    except ValueError as exc:
+        raise PerimeterDefenseError(
+            f"defender and intruder arrays do not broadcast: {defenders.shape} vs {intruders.shape}"
+        ) from exc
+    psi_d = np.broadcast_to(defenders[..., 0], shape).ravel()
+    phi_d = np.broadcast_to(defenders[..., 1], shape).ravel()
+    psi_a = np.broadcast_to(np.arctan2(intruders[..., 1], intruders[..., 0]), shape).ravel()
+    rho = np.broadcast_to(np.hypot(intruders[..., 0], intruders[..., 1]) / radius, shape).ravel()
+    theta = np.empty(psi_d.shape[0])
+    payoff = np.empty(psi_d.shape[0])
+    _solve_flat(
+        np.ascontiguousarray(psi_d), np.ascontiguousarray(phi_d), np.ascontiguousarray(psi_a),
+        np.ascontiguousarray(rho), float(speed_ratio), theta, payoff,
+    )
+    return wrap_angle(theta).reshape(shape), (radius * payoff).reshape(shape)
+
+
+def _pairwise(defenders: np.ndarray, intruders: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    defenders = np.asarray(defenders, dtype=float)
+    intruders = np.asarray(intruders, dtype=float)
+    check_shape("defenders", defenders, 2)
+    check_shape("intruders", intruders, 2)
+    return defenders[..., :, None, :], intruders[..., None, :, :]
+
+
+def payoff_matrix(
+    defenders: np.ndarray, intruders: np.ndarray, radius: float, speed_ratio: float = 1.0
+) -> np.ndarray:
+    """Payoff ``p*`` of every defender-intruder pair (seed eq. 3 at the optimal breaching point).
+
+    Shapes:
+        defenders: ``(..., n, 2)`` of ``[azimuth, elevation]``; intruders: ``(..., m, 2)`` of
+        ground ``[x, y]``; returns ``(..., n, m)``. Negative: the defender wins the pair.
+    """
+    d, a = _pairwise(defenders, intruders)
+    return solve_pairs(d, a, radius, speed_ratio)[1]
+
+
+def breaching_azimuths(
+    defenders: np.ndarray, intruders: np.ndarray, radius: float, speed_ratio: float = 1.0
+) -> np.ndarray:
+    """Absolute azimuth of the optimal breaching point of every pair.
+
+    Shapes:
+        as :func:`payoff_matrix`; returns ``(..., n, m)`` in ``(-pi, pi]``.
+    """
+    d, a = _pairwise(defenders, intruders)
+    return solve_pairs(d, a, radius, speed_ratio)[0]
+
+
+def radial_payoff_bound(
+    defenders: np.ndarray, intruders: np.ndarray, radius: float, speed_ratio: float = 1.0
+) -> np.ndarray:
+    """Cheap lower bound on ``p*``: the payoff if the intruder ran radially (``theta = psi``).
+
+    Used to skip the full solve for pairs that cannot be negative. Shapes: as
+    :func:`solve_pairs` (element-wise, broadcast).
+    """
+    defenders = np.asarray(defenders, dtype=float)
+    intruders = np.asarray(intruders, dtype=float)
+    shape = np.broadcast_shapes(defenders.shape[:-1], intruders.shape[:-1])
+    psi_d = np.broadcast_to(defenders[..., 0], shape).ravel()
+    phi_d = np.broadcast_to(defenders[..., 1], shape).ravel()
+    psi_a = np.broadcast_to(np.arctan2(intruders[..., 1], intruders[..., 0]), shape).ravel()
+    rho = np.broadcast_to(np.hypot(intruders[..., 0], intruders[..., 1]) / radius, shape).ravel()
+    out = np.empty(psi_d.shape[0])
+    _radial_bound_flat(
+        np.ascontiguousarray(psi_d), np.ascontiguousarray(phi_d), np.ascontiguousarray(psi_a),
+        np.ascontiguousarray(rho), float(speed_ratio), out,
+    )
+    return (radius * out).reshape(shape)
+
+
+def target_times(
+    defender: np.ndarray, intruder: np.ndarray, theta: np.ndarray, radius: float,
+    speed_ratio: float = 1.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Target times ``(tau_D, tau_A)`` to the breaching point at relative angle ``theta``.
+
+    Shapes:
+        defender ``(..., 2)``, intruder ``(..., 2)``, theta ``(...)``, broadcast together.
+    """
+    defender = np.asarray(defender, dtype=float)
+    intruder = np.asarray(intruder, dtype=float)
+    theta = np.asarray(theta, dtype=float)
+    r = np.hypot(intruder[..., 0], intruder[..., 1])
+    psi = intruder_azimuth(intruder) - defender[..., 0]
+    tau_d = radius * np.arccos(np.clip(np.cos(defender[..., 1]) * np.cos(theta), -1, 1))
+    tau_a = np.sqrt(np.maximum(r**2 + radius**2 - 2 * r * radius * np.cos(psi - theta), 0.0))
+    return tau_d, tau_a / speed_ratio
+
+
+def intruder_azimuth(intruders: np.ndarray) -> np.ndarray:
+    """Azimuth ``atan2(y, x)`` of ground points. Shapes: ``(..., 2)`` -> ``(...)``."""
+    return np.arctan2(intruders[..., 1], intruders[..., 0])
+
+
+def visible_half_width(r: np.ndarray, radius: float) -> np.ndarray:
+    """Half-width ``arccos(R / r)`` of the arc an intruder at distance ``r`` reaches directly."""
+    return np.arccos(np.clip(radius / np.maximum(r, radius), -1.0, 1.0))
+
+
+def solve_pair_scipy(
+    defender: np.ndarray, intruder: np.ndarray, radius: float, speed_ratio: float = 1.0
+) -> tuple[float, float]:
+    """The obvious per-pair implementation: bounded scalar maximisation with scipy.
+
+    Maximises the payoff on each side of the radial point with ``minimize_scalar`` and
+    keeps the better side. A reference for tests and the benchmark baseline, not for use.
+    Returns ``(absolute breaching azimuth, payoff)``.
+    """
+    from scipy.optimize import minimize_scalar
+
+    defender = np.asarray(defender, dtype=float)
+    intruder = np.asarray(intruder, dtype=float)
+    r = float(np.hypot(*intruder))
+    psi = float(wrap_angle(np.arctan2(intruder[1], intruder[0]) - defender[0]))
+    half = float(visible_half_width(np.asarray(r), radius))
+    theta = np.zeros(1)
+
+    def negative_payoff(t: float) -> float:
+        theta[0] = t
+        tau_d, tau_a = target_times(defender, intruder, theta, radius, speed_ratio)
+        return float(tau_a[0] - tau_d[0])
+
+    best_theta, best_value = psi, negative_payoff(psi)
+    for lo, hi in ((psi - half, psi), (psi, psi + half)):
+        if hi - lo <= 0:
+            continue
+        res = minimize_scalar(negative_payoff, bounds=(lo, hi), method="bounded",
+                              options={"xatol": 1e-10})
+        for t in (res.x, lo, hi):
+            value = negative_payoff(t)
+            if value < best_value:
+                best_theta, best_value = t, value
+    return float(wrap_angle(defender[0] + best_theta)), -best_value

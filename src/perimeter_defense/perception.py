@@ -1,0 +1,233 @@
+"""What each defender senses and whom it talks to (seed section 4.1, Table 3; GAME.md section 5).
+
+All arrays are batch-first over ``B`` games of ``N`` defenders and ``M`` intruders; dead agents
+are masked out. Padded slots hold index ``-1`` and zero features.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import PerimeterDefenseError
+from .geometry import dome_to_cartesian, wrap_angle
+
+
+@dataclass(frozen=True)
+class PerceptionConfig:
+    """Sensing and communication parameters (seed Table 3)."""
+
+    field_of_view: float = np.pi
+    """Horizontal field of view, facing outward from the dome (radians)."""
+    sensing_range: float = np.inf
+    """Ground distance beyond which a defender senses nothing (metres)."""
+    n_intruder_features: int = 10
+    """N_A^f: nearest sensed intruders kept as candidates."""
+    n_defender_features: int = 3
+    """N_D^f: nearest defenders within range kept as communication neighbours."""
+    communication_range: float = 1.0
+    """r_c: 3-D distance within which two defenders can talk (metres)."""
+    hops: int = 3
+    """K: hops of the communication graph whose sensed intruders greedy and random consider."""
+
+    def __post_init__(self) -> None:
+        if not 0 < self.field_of_view <= 2 * np.pi:
+            raise PerimeterDefenseError(
+                f"field_of_view must lie in (0, 2 pi]; got {self.field_of_view!r}"
+            )
+        if not self.sensing_range > 0:
+            raise PerimeterDefenseError(f"sensing_range must be positive; got {self.sensing_range!r}")
+        if self.n_intruder_features < 1 or self.n_defender_features < 0:
+            raise PerimeterDefenseError(
+                f"feature counts must be >= 1 and >= 0; got {self.n_intruder_features}, "
+                f"{self.n_defender_features}"
+            )
+        if not self.communication_range >= 0:
+            raise PerimeterDefenseError(
+                f"communication_range must be non-negative; got {self.communication_range!r}"
+            )
+        if self.hops < 0:
+            raise PerimeterDefenseError(f"hops must be non-negative; got {self.hops!r}")
+
+
+@dataclass
+class Observation:
+    """Perception of every defender of a batch of games.
+
+    Shapes:
+        sensed: ``(B, N, M)`` bool, intruder in the field of view and range of the defender.
+        candidates: ``(B, N, F_A)`` intruder index of each candidate slot, clockwise, ``-1`` padded.
+        candidate_mask: ``(B, N, F_A)`` bool, slot holds an intruder.
+        intruder_features: ``(B, N, F_A, 3)`` ``[wrap(psi_A - psi_D), phi_D, r / R]`` per slot.
+        neighbours: ``(B, N, F_D)`` defender index of each neighbour slot, nearest first.
+        neighbour_mask: ``(B, N, F_D)`` bool.
+        defender_features: ``(B, N, F_D, 3)`` neighbour position minus own, 3-D, over ``r_c``.
+        adjacency: ``(B, N, N)`` symmetrised 0/1 adjacency of the communication graph.
+        shift: ``(B, N, N)`` graph shift operator ``D^-1/2 A D^-1/2``.
+    """
+
+    sensed: np.ndarray
+    candidates: np.ndarray
+    candidate_mask: np.ndarray
+    intruder_features: np.ndarray
+    neighbours: np.ndarray
+    neighbour_mask: np.ndarray
+    defender_features: np.ndarray
+    adjacency: np.ndarray
+    shift: np.ndarray
+
+
+def sensed_intruders(
+    defenders: np.ndarray,
+    intruders: np.ndarray,
+    radius: float,
+    defender_alive: np.ndarray,
+    intruder_alive: np.ndarray,
+    config: PerceptionConfig,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Field-of-view test and 3-D distances.
+
+    A defender at ground projection ``g`` with outward normal ``n`` senses intruder ``x`` iff
+    the angle between ``x - g`` and ``n`` is at most ``FOV / 2`` (for ``FOV = pi``:
+    ``(x - g) . n >= 0``) and ``|x - g|`` is within the sensing range.
+
+    Shapes:
+        defenders ``(B, N, 2)``, intruders ``(B, M, 2)`` -> sensed ``(B, N, M)`` bool and
+        distance ``(B, N, M)``.
+    """
+    psi, phi = defenders[..., 0], defenders[..., 1]
+    normal = np.stack([np.cos(psi), np.sin(psi)], axis=-1)  # (B, N, 2)
+    ground = radius * np.cos(phi)[..., None] * normal
+    offset = intruders[:, None, :, :] - ground[:, :, None, :]  # (B, N, M, 2)
+    along = np.einsum("bnmk,bnk->bnm", offset, normal)
+    ground_dist = np.hypot(offset[..., 0], offset[..., 1])
+    half_fov = config.field_of_view / 2
+    if half_fov >= np.pi:
+        in_view = np.ones_like(along, dtype=bool)
+    else:
+        # cos(pi/2) is not exactly 0: compare with a tolerance so FOV = pi means along >= 0
+        in_view = along >= ground_dist * np.cos(half_fov) - 1e-12 * (1 + ground_dist)
+    sensed = in_view & (ground_dist <= config.sensing_range)
+    sensed &= defender_alive[:, :, None] & intruder_alive[:, None, :]
+    height = radius * np.sin(phi)[..., None]
+    distance = np.sqrt(ground_dist**2 + height**2)
+    return sensed, distance
+
+
+def communication_graph(
+    defenders: np.ndarray, radius: float, defender_alive: np.ndarray, config: PerceptionConfig
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Each alive defender keeps its ``N_D^f`` nearest alive defenders within ``r_c``.
+
+    Shapes:
+        defenders ``(B, N, 2)`` -> neighbours ``(B, N, F_D)`` int (nearest first, ``-1`` padded),
+        neighbour_mask ``(B, N, F_D)``, adjacency ``(B, N, N)`` (symmetrised: an edge if either
+        end keeps the other), shift ``(B, N, N)``.
+    """
+    b, n = defenders.shape[:2]
+    k = min(config.n_defender_features, max(n - 1, 0))
+    xyz = dome_to_cartesian(defenders, radius)
+    dist = np.linalg.norm(xyz[:, :, None, :] - xyz[:, None, :, :], axis=-1)
+    pair_ok = defender_alive[:, :, None] & defender_alive[:, None, :]
+    pair_ok &= ~np.eye(n, dtype=bool)[None]
+    pair_ok &= dist <= config.communication_range
+    dist = np.where(pair_ok, dist, np.inf)
+    neighbours = np.full((b, n, config.n_defender_features), -1, dtype=np.int64)
+    mask = np.zeros((b, n, config.n_defender_features), dtype=bool)
+    adjacency = np.zeros((b, n, n))
+    if k > 0:
+        # stable sort: equal distances resolve by index, so results do not depend on query order
+        order = np.argsort(dist, axis=-1, kind="stable")[..., :k]
+        valid = np.take_along_axis(dist, order, axis=-1) < np.inf
+        neighbours[..., :k] = np.where(valid, order, -1)
+        mask[..., :k] = valid
+        bi, ni, _ = np.nonzero(valid)
+        adjacency[bi, ni, order[valid]] = 1.0
+        adjacency = np.maximum(adjacency, np.swapaxes(adjacency, 1, 2))
+    degree = adjacency.sum(-1)
+    inv_sqrt = np.where(degree > 0, 1.0 / np.sqrt(np.maximum(degree, 1e-12)), 0.0)
+    shift = inv_sqrt[:, :, None] * adjacency * inv_sqrt[:, None, :]
+    return neighbours, mask, adjacency, shift
+
+
+def observe(
+    defenders: np.ndarray,
+    intruders: np.ndarray,
+    radius: float,
+    defender_alive: np.ndarray,
+    intruder_alive: np.ndarray,
+    config: PerceptionConfig = PerceptionConfig(),
+) -> Observation:
+    """Perception and communication of every defender (GAME.md section 5).
+
+    Shapes:
+        defenders ``(B, N, 2)``, intruders ``(B, M, 2)``, alive masks ``(B, N)`` and ``(B, M)``.
+    """
+    b, n = defenders.shape[:2]
+    m = intruders.shape[1]
+    f = config.n_intruder_features
+    sensed, distance = sensed_intruders(
+        defenders, intruders, radius, defender_alive, intruder_alive, config
+    )
+    candidates = np.full((b, n, f), -1, dtype=np.int64)
+    mask = np.zeros((b, n, f), dtype=bool)
+    features = np.zeros((b, n, f, 3))
+    k = min(f, m)
+    if k > 0 and n > 0:
+        masked = np.where(sensed, distance, np.inf)
+        nearest = np.argsort(masked, axis=-1, kind="stable")[..., :k]  # (B, N, k)
+        valid = np.take_along_axis(masked, nearest, axis=-1) < np.inf
+        psi_a = np.arctan2(intruders[..., 1], intruders[..., 0])  # (B, M)
+        rel = wrap_angle(np.take_along_axis(psi_a[:, None, :].repeat(n, 1), nearest, -1)
+                         - defenders[..., 0:1])
+        # clockwise = decreasing relative azimuth; empty slots go last
+        key = np.where(valid, -rel, np.inf)
+        order = np.argsort(key, axis=-1, kind="stable")
+        nearest = np.take_along_axis(nearest, order, -1)
+        valid = np.take_along_axis(valid, order, -1)
+        rel = np.take_along_axis(rel, order, -1)
+        r = np.hypot(intruders[..., 0], intruders[..., 1])
+        r_slot = np.take_along_axis(r[:, None, :].repeat(n, 1), nearest, -1) / radius
+        candidates[..., :k] = np.where(valid, nearest, -1)
+        mask[..., :k] = valid
+        slot = np.stack([rel, np.broadcast_to(defenders[..., 1:2], rel.shape), r_slot], axis=-1)
+        features[..., :k, :] = np.where(valid[..., None], slot, 0.0)
+    neighbours, n_mask, adjacency, shift = communication_graph(
+        defenders, radius, defender_alive, config
+    )
+    xyz = dome_to_cartesian(defenders, radius)
+    safe = np.maximum(neighbours, 0)
+    rel_xyz = np.take_along_axis(xyz[:, None, :, :].repeat(n, 1) if n else xyz[:, None],
+                                 safe[..., None], axis=2) - xyz[:, :, None, :]
+    scale = max(config.communication_range, 1e-12)
+    d_features = np.where(n_mask[..., None], rel_xyz / scale, 0.0)
+    return Observation(sensed, candidates, mask, features, neighbours, n_mask, d_features,
+                       adjacency, shift)
+
+
+def perceived(observation: Observation) -> np.ndarray:
+    """``(B, N, M)`` bool: the intruder is one of the defender's ``N_A^f`` candidates."""
+    b, n, m = observation.sensed.shape
+    out = np.zeros((b, n, m + 1), dtype=bool)
+    bi, ni, _ = np.indices(observation.candidates.shape)
+    out[bi, ni, np.where(observation.candidate_mask, observation.candidates, m)] = True
+    return out[..., :m]
+
+
+def khop_perceived(observation: Observation, hops: int) -> np.ndarray:
+    """Intruders among the candidates of the defender or of any defender within ``hops`` hops.
+
+    This is the local information of seed section 5.3.1: each defender's perception ``Z_i``
+    (its ``N_A^f`` nearest sensed intruders), pooled over its K-hop neighbourhood.
+
+    Shapes:
+        returns ``(B, N, M)`` bool.
+    """
+    adjacency = observation.adjacency
+    n = adjacency.shape[1]
+    reach = np.broadcast_to(np.eye(n), adjacency.shape).copy()
+    step = adjacency + np.eye(n)[None]
+    for _ in range(hops):
+        reach = np.minimum(reach @ step, 1.0)
+    return (reach @ perceived(observation).astype(float)) > 0
