@@ -162,12 +162,15 @@ def _run_simulate(args: argparse.Namespace) -> int:
     if wants_pictures:
         from . import plotting
 
+        events = plotting.events_from_result(result)
         if args.render:
             plotting.save_figure(plotting.plot_top_view(result.history[-1], result.radius,
-                                                        title=_title(summary)), args.render)
+                                                        title=_title(summary), events=events,
+                                                        history=result.history), args.render)
         if args.render_3d:
             plotting.save_figure(plotting.plot_3d_view(result.history[-1], result.radius,
-                                                       title=_title(summary)), args.render_3d)
+                                                       title=_title(summary), events=events),
+                                 args.render_3d)
         if args.animate:
             plotting.save_animation(result.history, result.radius, args.animate,
                                     title=_title(summary))
@@ -199,13 +202,49 @@ def _format_summary(s: dict) -> str:
 
 
 # ----------------------------------------------------------------------------------------
+# demo
+
+
+def _add_demo(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("demo", help="play the demo games with every policy and draw them",
+                       description="Play a 10-vs-10 and a 20-vs-20 game with every registered "
+                                   "policy on the same seed; print the captures per policy and "
+                                   "write top-view pictures and summary.json.")
+    p.add_argument("--out", default="demo-out", help="output folder (default: demo-out)")
+    p.add_argument("--seed", type=_non_negative_int, default=0,
+                   help="seed of every game, shared by all policies (default: 0)")
+    p.add_argument("--sizes", type=_positive_int, nargs="+", default=None, metavar="N",
+                   help="team sizes, one N-vs-N game each (default: 10 20)")
+    p.add_argument("--policies", nargs="+", default=None, metavar="NAME",
+                   help="policies to play (default: every registered one)")
+    _add_game_options(p)
+
+
+def _run_demo(args: argparse.Namespace) -> int:
+    from .demo import DEMO_SIZES, run_demo
+
+    if args.policies is not None:
+        from .policies import policy_names
+
+        known = policy_names()
+        unknown = [name for name in args.policies if name not in known]
+        if unknown:
+            raise PerimeterDefenseError(
+                f"unknown policy {unknown[0]!r}; choose one of {', '.join(known)}")
+    run_demo(args.out, sizes=args.sizes or DEMO_SIZES, policies=args.policies, seed=args.seed,
+             config=_game_config(args), scenario_config=_scenario_config(args))
+    return 0
+
+
+# ----------------------------------------------------------------------------------------
 # benchmark
 
 
 def _add_benchmark(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("benchmark", help="measure speed against baselines run in the same process")
     p.add_argument("--quick", action="store_true", help="smaller sizes, a few seconds")
-    p.add_argument("--json", default=None, metavar="FILE.json", help="also write the figures as JSON")
+    p.add_argument("--json", default=None, metavar="FILE.json",
+                   help="also write the figures as JSON")
 
 
 def _run_benchmark(args: argparse.Namespace) -> int:
@@ -220,6 +259,251 @@ def _run_benchmark(args: argparse.Namespace) -> int:
 
 
 # ----------------------------------------------------------------------------------------
+# evaluate
+
+
+def _name_list(text: str) -> tuple[str, ...]:
+    names = tuple(part.strip() for part in text.split(","))
+    if not names or any(not n for n in names):
+        raise argparse.ArgumentTypeError(f"expected comma-separated names, got {text!r}")
+    return names
+
+
+def _size_list(text: str) -> tuple[int, ...]:
+    return tuple(_positive_int(part.strip()) for part in text.split(","))
+
+
+def _add_evaluate(sub: argparse._SubParsersAction) -> None:
+    from .evaluation import BACKENDS, DEFAULT_REPLAN_EVERY, PAPER_POLICIES, PAPER_SIZES
+
+    p = sub.add_parser(
+        "evaluate", help="sweep policies x team sizes x seeded trials; tidy results",
+        description="Play every policy on the same seeded scenarios (trial t at size N uses "
+                    "seed + t) and write results.csv, results.json and config.json. An "
+                    "interrupted run resumes from results.jsonl without replaying finished "
+                    "games.")
+    p.add_argument("--policies", type=_name_list, default=PAPER_POLICIES, metavar="A,B,...",
+                   help=f"policies to play (default: {','.join(PAPER_POLICIES)})")
+    p.add_argument("--sizes", type=_size_list, default=PAPER_SIZES, metavar="N1,N2,...",
+                   help=f"team sizes, N vs N (default: {','.join(map(str, PAPER_SIZES))})")
+    p.add_argument("--trials", type=_positive_int, default=10,
+                   help="seeded games per policy and size (default: 10)")
+    p.add_argument("--seed", type=_non_negative_int, default=0,
+                   help="trial t uses seed + t (default: 0)")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--checkpoint", action="append", default=[], metavar="POLICY=FILE",
+                   help="checkpoint of a learned policy (repeatable; default: the shipped ones)")
+    p.add_argument("--radius", type=_finite_float, default=None,
+                   help="dome radius for every size (default: sqrt(N / 10))")
+    p.add_argument("--n-intruder-features", type=_positive_int, default=10,
+                   help="N_A^f, intruders each defender perceives (default: 10)")
+    run = p.add_argument_group("execution")
+    run.add_argument("--backend", choices=BACKENDS, default="local",
+                     help="local process pool or a Ray cluster (default: local)")
+    run.add_argument("--workers", type=_positive_int, default=None,
+                     help="processes (local) or CPUs of a local Ray (default: every core)")
+    run.add_argument("--address", default=None,
+                     help="Ray cluster to join, e.g. ray://host:10001 (default: a local Ray)")
+    run.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    _add_game_options(p)
+    per_policy = ", ".join(f"{k} {v}" for k, v in DEFAULT_REPLAN_EVERY.items())
+    p.set_defaults(replan_every=None)
+    for action in p._actions:
+        if action.dest == "replan_every":
+            action.help = ("re-run every policy every this many steps and at every event "
+                           f"(default: {per_policy}, others 1)")
+
+
+def _checkpoint_options(items: Sequence[str]) -> dict[str, str]:
+    out: dict[str, str] = {}
+    for item in items:
+        name, sep, path = item.partition("=")
+        if not sep or not name or not path:
+            raise PerimeterDefenseError(f"--checkpoint expects POLICY=FILE; got {item!r}")
+        out[name] = path
+    return out
+
+
+def _evaluation_config(args: argparse.Namespace):
+    from .evaluation import EvaluationConfig
+
+    # validates the rules before any work starts; no --replan-every means per-policy defaults
+    game = _game_config(argparse.Namespace(**{**vars(args),
+                                              "replan_every": args.replan_every or 1}))
+    scenario = _scenario_config(args)
+    return EvaluationConfig(
+        policies=args.policies, sizes=args.sizes, trials=args.trials, seed=args.seed,
+        scenario=scenario.name, intruder_strategy=game.intruder_strategy,
+        replan_every=args.replan_every, radius=args.radius,
+        n_intruder_features=args.n_intruder_features,
+        checkpoints=_checkpoint_options(args.checkpoint), dt=game.dt,
+        capture_radius=game.capture_radius, speed_ratio=game.speed_ratio, t_max=game.t_max,
+    )
+
+
+def _run_evaluate(args: argparse.Namespace) -> int:
+    from .evaluation import evaluate
+    from .tables import tables_markdown
+
+    config = _evaluation_config(args)
+    result = evaluate(config, args.out, backend=args.backend, workers=args.workers,
+                      address=args.address, progress=not args.no_progress)
+    print(tables_markdown(result.rows))
+    print(f"{len(result.rows)} games ({result.computed} played now, "
+          f"{len(result.rows) - result.computed} from the log) in {result.wall_clock:.1f} s; "
+          f"results in {args.out}")
+    return 0
+
+
+# ----------------------------------------------------------------------------------------
+# reproduce
+
+
+def _add_reproduce(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "reproduce", help="run the paper's experiments and write REPORT.md with every figure",
+        description="Run the sweeps of the paper, write REPORT.md with our tables beside the "
+                    "paper's, every figure as PNG, and a checklist of the paper's claims.")
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument("--quick", action="store_true",
+                      help="use the shipped models (the default; under 10 minutes)")
+    mode.add_argument("--full", action="store_true",
+                      help="regenerate demonstrations and retrain, as the paper did")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--trials", type=_positive_int, default=None,
+                   help="seeded games per policy and size (default: 10)")
+    p.add_argument("--sizes", type=_size_list, default=None, metavar="N1,N2,...",
+                   help="team sizes of the main sweep (default: the paper's)")
+    p.add_argument("--seed", type=_non_negative_int, default=0,
+                   help="trial t uses seed + t (default: 0)")
+    p.add_argument("--workers", type=_positive_int, default=None,
+                   help="processes (default: every core)")
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bars")
+
+
+def _run_reproduce(args: argparse.Namespace) -> int:
+    from .report import ReproduceConfig, reproduce
+
+    config = ReproduceConfig(mode="full" if args.full else "quick", seed=args.seed,
+                             **({"trials": args.trials} if args.trials else {}),
+                             **({"sizes": args.sizes} if args.sizes else {}))
+    path = reproduce(config, args.out, workers=args.workers, progress=not args.no_progress)
+    print(f"report written to {path}")
+    return 0
+
+
+# ----------------------------------------------------------------------------------------
+# generate
+
+
+def _add_generate(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "generate", help="record expert demonstrations for imitation learning",
+        description="Sample game states, label every defender with the expert's choice as a "
+                    "candidate slot, split 60/20/20 and write sharded .npz files with a "
+                    "manifest. Rerunning the same command resumes an interrupted run.")
+    p.add_argument("--samples", type=_positive_int, required=True, help="game states to record")
+    p.add_argument("--team-size", type=_positive_int, default=10,
+                   help="N defenders vs N intruders (default: 10)")
+    p.add_argument("--out", required=True, help="dataset folder")
+    p.add_argument("--seed", type=_non_negative_int, default=0, help="dataset seed (default: 0)")
+    p.add_argument("--workers", type=_positive_int, default=None,
+                   help="processes (default: every core)")
+    p.add_argument("--shard-size", type=_positive_int, default=2000,
+                   help="states per shard file (default: 2000)")
+    p.add_argument("--scenario-family", default="paper",
+                   help="initial configurations: paper or annulus (default: paper)")
+    p.add_argument("--n-intruder-features", type=_positive_int, default=10,
+                   help="N_A^f, intruders sensed per defender (default: 10)")
+    p.add_argument("--speed-ratio", type=_finite_float, default=1.0,
+                   help="nu = v_A / v_D (default: 1)")
+    d = p.add_argument_group("aggregation (DAgger-style)")
+    d.add_argument("--dagger-policy", default=None,
+                   help="record the states visited by this policy's games instead of initial "
+                        "states, each labelled by the expert")
+    d.add_argument("--dagger-checkpoint", default=None,
+                   help="checkpoint of a learned --dagger-policy (default: the shipped one)")
+    d.add_argument("--dagger-round", type=_positive_int, default=1,
+                   help="aggregation round; each round is a new part of the dataset (default: 1)")
+    d.add_argument("--record-every", type=_positive_int, default=20,
+                   help="keep one state every this many steps of a rollout (default: 20)")
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+
+
+def _run_generate(args: argparse.Namespace) -> int:
+    import os
+
+    from .datagen import DatagenConfig, generate, summary_lines
+
+    if args.dagger_policy is None and (args.dagger_checkpoint is not None
+                                       or args.dagger_round != 1):
+        raise PerimeterDefenseError("--dagger-checkpoint and --dagger-round need --dagger-policy")
+    config = DatagenConfig(
+        samples=args.samples, team_size=args.team_size, seed=args.seed,
+        shard_size=args.shard_size, scenario=args.scenario_family,
+        n_intruder_features=args.n_intruder_features, speed_ratio=args.speed_ratio,
+        rollout_policy=args.dagger_policy, rollout_checkpoint=args.dagger_checkpoint,
+        round=args.dagger_round if args.dagger_policy else 0, record_every=args.record_every,
+    )
+    part = generate(config, args.out, workers=args.workers or os.cpu_count() or 1,
+                    progress=not args.no_progress and sys.stderr.isatty())
+    print("\n".join(summary_lines(part)))
+    print(f"dataset in {args.out}")
+    return 0
+
+
+# ----------------------------------------------------------------------------------------
+# train
+
+
+def _add_train(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "train", help="train gnn or mlp by imitating the expert",
+        description="Cross-entropy against the expert's candidate slot; Adam (0.5, 0.999), "
+                    "learning rate cosine-annealed 5e-3 -> 1e-6. Writes best.pt, last.pt, "
+                    "metrics.csv and config.json into the run folder.")
+    p.add_argument("--data", required=True, help="dataset folder written by generate")
+    p.add_argument("--model", choices=("gnn", "mlp"), default="gnn", help="network (default: gnn)")
+    p.add_argument("--out", required=True, help="run folder")
+    p.add_argument("--epochs", type=_positive_int, default=20, help="epochs (default: 20)")
+    p.add_argument("--batch-size", type=_positive_int, default=64,
+                   help="game states per step (default: 64)")
+    p.add_argument("--hops", type=_non_negative_int, default=3,
+                   help="K, hops of the graph filters (default: 3)")
+    p.add_argument("--lr", type=_finite_float, default=5e-3, help="initial learning rate")
+    p.add_argument("--positions-only", action="store_true",
+                   help="leave out the candidates' payoffs from the inputs")
+    p.add_argument("--max-train-samples", type=_positive_int, default=None,
+                   help="use at most this many training states (default: all)")
+    p.add_argument("--seed", type=_non_negative_int, default=0, help="seed (default: 0)")
+    p.add_argument("--resume", action="store_true", help="continue from the run's last.pt")
+    p.add_argument("--export", default=None, metavar="FILE.pt",
+                   help="also write the best weights alone (a small file to ship)")
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bars")
+
+
+def _run_train(args: argparse.Namespace) -> int:
+    from .training import TrainConfig, export_checkpoint, train
+
+    _check_output_suffix(args.export, ".pt", "--export")
+    config = TrainConfig(model=args.model, hops=args.hops, epochs=args.epochs,
+                         batch_size=args.batch_size, lr=args.lr,
+                         payoff_feature=not args.positions_only,
+                         max_train_samples=args.max_train_samples, seed=args.seed)
+    result = train(args.data, args.out, config, resume=args.resume,
+                   progress=not args.no_progress and sys.stderr.isatty())
+    for row in result["metrics"]:
+        print(f"epoch {row['epoch']:3d}  loss {row['train_loss']:.4f}  "
+              f"val accuracy {row['val_accuracy']:.4f}  ({row['seconds']:.1f} s)")
+    print(f"best validation accuracy {result['best_val_accuracy']:.4f}; "
+          f"checkpoints in {args.out}")
+    if args.export:
+        export_checkpoint(result["best"], args.export)
+        print(f"weights written to {args.export}")
+    return 0
+
+
+# ----------------------------------------------------------------------------------------
 
 Command = tuple[Callable[[argparse._SubParsersAction], None], Callable[[argparse.Namespace], int]]
 
@@ -227,6 +511,11 @@ Command = tuple[Callable[[argparse._SubParsersAction], None], Callable[[argparse
 COMMANDS: dict[str, Command] = {
     "simulate": (_add_simulate, _run_simulate),
     "benchmark": (_add_benchmark, _run_benchmark),
+    "demo": (_add_demo, _run_demo),
+    "evaluate": (_add_evaluate, _run_evaluate),
+    "reproduce": (_add_reproduce, _run_reproduce),
+    "generate": (_add_generate, _run_generate),
+    "train": (_add_train, _run_train),
 }
 
 

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .errors import PerimeterDefenseError, check_positive
-from .geometry import dome_to_cartesian, solve_pairs
+from .geometry import dome_to_cartesian, lazy_argmin, negative_payoffs, solve_pairs
 from .perception import Observation, PerceptionConfig, observe
 from .scenarios import Scenario
 
@@ -180,6 +180,33 @@ class Game:
             self._cache["payoffs"] = np.where(alive, p, np.inf)
         return self._cache["payoffs"]  # type: ignore[return-value]
 
+    def alive_pairs(self) -> np.ndarray:
+        """``(B, N, M)`` bool: both agents of the pair are alive."""
+        return self.defender_alive[:, :, None] & self.intruder_alive[:, None, :]
+
+    def negative_payoffs(self) -> np.ndarray:
+        """``(B, N, M)`` payoff of alive pairs that can be negative, ``+inf`` elsewhere.
+
+        What the expert needs, at a fraction of the cost of :meth:`payoffs`: pairs whose
+        radial lower bound is already non-negative are not solved.
+        """
+        if "payoffs" in self._cache:
+            return np.where(self.payoffs() < 0, self.payoffs(), np.inf)
+        if "negative" not in self._cache:
+            self._cache["negative"] = negative_payoffs(
+                self.defenders, self.intruders, self.alive_pairs(), self.radius,
+                self.config.speed_ratio)
+        return self._cache["negative"]  # type: ignore[return-value]
+
+    def lowest_payoff(self, allowed: np.ndarray, over: str) -> tuple[np.ndarray, np.ndarray]:
+        """Argmin and min of the payoff over ``allowed`` alive pairs (see ``lazy_argmin``).
+
+        ``over="defenders"``: ``(B, M)``, each intruder's most threatening defender;
+        ``over="intruders"``: ``(B, N)``, each defender's lowest-payoff intruder.
+        """
+        return lazy_argmin(self.defenders, self.intruders, allowed & self.alive_pairs(),
+                           self.radius, self.config.speed_ratio, over=over)
+
     def observation(self) -> Observation:
         """Perception of every defender at the current state (GAME.md section 5)."""
         if "observation" not in self._cache:
@@ -196,15 +223,14 @@ class Game:
         b, m = self.intruder_alive.shape
         if strategy == "radial" or self.defenders.shape[1] == 0:
             return np.full((b, m), -1, dtype=np.int64)
-        p = self.payoffs()
-        threat = np.argmin(p, axis=1)  # most threatening defender: lowest payoff
-        has_any = np.isfinite(np.min(p, axis=1))
-        opponents = np.where(has_any, threat, -1)
+        # most threatening defender: lowest payoff
+        opponents, _ = self.lowest_payoff(np.ones(self.alive_pairs().shape, dtype=bool),
+                                          over="defenders")
         if strategy == "matched":
-            chosen = (targets[:, :, None] == np.arange(m)[None, None, :]) & np.isfinite(p)
-            matched_p = np.where(chosen, p, np.inf)
-            has_match = chosen.any(axis=1)
-            opponents = np.where(has_match, np.argmin(matched_p, axis=1), opponents)
+            chosen = targets[:, :, None] == np.arange(m)[None, None, :]
+            if chosen.any():
+                matched, _ = self.lowest_payoff(chosen, over="defenders")
+                opponents = np.where(matched >= 0, matched, opponents)
         return opponents
 
     def step(self, targets: np.ndarray, opponents: np.ndarray | None = None) -> np.ndarray:
@@ -259,17 +285,22 @@ class Game:
         self.intruders = np.where(live[..., None], new_int, self.intruders)
         reached &= live
 
-        # 5. captures, one-to-one, nearest pairs first
+        # 5. captures, one-to-one, nearest pairs first. Only an intruder within eps of the base
+        # circle and a defender within eps of the ground can meet, so only those are compared.
         event = np.zeros(b, dtype=bool)
-        if n and m:
-            d_xyz = dome_to_cartesian(self.defenders, self.radius)
-            a_xyz = np.concatenate([self.intruders, np.zeros((b, m, 1))], axis=-1)
-            close = self.defender_alive[:, :, None] & live[:, None, :]
-            dist = np.linalg.norm(d_xyz[:, :, None, :] - a_xyz[:, None, :, :], axis=-1)
-            close &= dist <= cfg.capture_radius
-            if close.any():
-                cb, ci, cj = np.nonzero(close)
-                for k in np.argsort(dist[cb, ci, cj], kind="stable"):
+        eps = cfg.capture_radius
+        near_a = live & (np.hypot(self.intruders[..., 0], self.intruders[..., 1])
+                         <= self.radius + eps)
+        near_d = self.defender_alive & (self.radius * np.sin(self.defenders[..., 1]) <= eps)
+        if near_a.any() and near_d.any():
+            pb, pi, pj = np.nonzero(near_d[:, :, None] & near_a[:, None, :])
+            d_xyz = dome_to_cartesian(self.defenders[pb, pi], self.radius)
+            a_xyz = np.concatenate([self.intruders[pb, pj], np.zeros((pb.size, 1))], axis=-1)
+            dist = np.linalg.norm(d_xyz - a_xyz, axis=-1)
+            hit = dist <= eps
+            if hit.any():
+                cb, ci, cj, cd = pb[hit], pi[hit], pj[hit], dist[hit]
+                for k in np.argsort(cd, kind="stable"):
                     g, i, j = cb[k], ci[k], cj[k]
                     if self.defender_alive[g, i] and self.intruder_alive[g, j]:
                         self.defender_alive[g, i] = False

@@ -67,9 +67,13 @@ def _root_of_slope(a: float, b: float, fa: float, fb: float, cos_phi, psi, rho, 
     """Zero of the slope in ``[a, b]`` given ``fa > 0 > fb`` (Illinois regula falsi)."""
     side = 0
     c = 0.5 * (a + b)
+    slow = False
     for _ in range(_ROOT_ITERS):
+        width = b - a
         c = (a * fb - b * fa) / (fb - fa)
-        if not (a < c < b):
+        # bisect after a step that did not halve the bracket: the slope jumps at the kink
+        # theta = +-pi of a defender on the base circle, where regula falsi crawls
+        if slow or not (a < c < b):
             c = 0.5 * (a + b)
         fc = _payoff_slope(c, cos_phi, psi, rho, nu)
         if fc == 0.0 or b - a < _ROOT_TOL:
@@ -84,6 +88,7 @@ def _root_of_slope(a: float, b: float, fa: float, fb: float, cos_phi, psi, rho, 
             if side == 1:
                 fa *= 0.5
             side = 1
+        slow = b - a > 0.5 * width
     return c
 
 
@@ -110,29 +115,62 @@ def _solve_relative(cos_phi: float, psi: float, rho: float, nu: float):
         if p > best_p:
             best_p = p
             best_k = k
-    best_theta = lo + best_k * step
-    if step == 0.0:
-        return best_theta, best_p
-    # polish: the maximum of the bracket [theta_{k-1}, theta_{k+1}] is either a zero of the
-    # slope on the uphill side of the best grid point, or an end of the visible arc
-    slope_mid = _payoff_slope(best_theta, cos_phi, psi, rho, nu)
-    candidate = best_theta
-    if slope_mid > 0.0:
-        if best_k < GRID_POINTS - 1:
-            b = best_theta + step
-            fb = _payoff_slope(b, cos_phi, psi, rho, nu)
-            candidate = _root_of_slope(best_theta, b, slope_mid, fb, cos_phi, psi, rho, nu) \
-                if fb < 0.0 else b
-    elif slope_mid < 0.0:
-        if best_k > 0:
-            a = best_theta - step
-            fa = _payoff_slope(a, cos_phi, psi, rho, nu)
-            candidate = _root_of_slope(a, best_theta, fa, slope_mid, cos_phi, psi, rho, nu) \
-                if fa > 0.0 else a
-    p = _payoff_at(candidate, cos_phi, psi, rho, nu)
-    if p >= best_p:
-        return candidate, p
-    return best_theta, best_p
+    return _polish(lo, step, GRID_POINTS, best_k, best_p, cos_phi, psi, rho, nu)
+
+
+@numba.njit(cache=True)
+def _polish(lo, step, points, best_k, best_p, cos_phi, psi, rho, nu):
+    """Refine the best point ``lo + best_k * step`` of a scan of ``points`` points.
+
+    The maximum of the bracket around it is either a zero of the slope on the uphill side of
+    the best point or an end of the scanned interval. Where the slopes at the bracket's ends
+    do not settle it (two stationary points inside one grid cell, seen for ``nu > 1``), the
+    bracket is scanned again at a finer step, a few levels deep.
+    """
+    for _ in range(6):
+        best_theta = lo + best_k * step
+        if step <= _ROOT_TOL:
+            return best_theta, best_p
+        slope_mid = _payoff_slope(best_theta, cos_phi, psi, rho, nu)
+        settled = False
+        candidate = best_theta
+        if slope_mid > 0.0:
+            if best_k < points - 1:
+                b = best_theta + step
+                fb = _payoff_slope(b, cos_phi, psi, rho, nu)
+                if fb < 0.0:
+                    candidate = _root_of_slope(best_theta, b, slope_mid, fb, cos_phi, psi, rho, nu)
+                    settled = True
+            else:
+                settled = True  # the end of the interval, slope pointing outward
+        elif slope_mid < 0.0:
+            if best_k > 0:
+                a = best_theta - step
+                fa = _payoff_slope(a, cos_phi, psi, rho, nu)
+                if fa > 0.0:
+                    candidate = _root_of_slope(a, best_theta, fa, slope_mid, cos_phi, psi, rho, nu)
+                    settled = True
+            else:
+                settled = True
+        else:
+            settled = True
+        p = _payoff_at(candidate, cos_phi, psi, rho, nu)
+        if settled and p >= best_p:
+            return candidate, p
+        # finer scan of [theta_{k-1}, theta_{k+1}] within the interval
+        start = max(best_k - 1, 0)
+        stop = min(best_k + 1, points - 1)
+        new_lo = lo + start * step
+        fine = (stop - start) * step / (GRID_POINTS - 1)
+        fine_k = 0
+        fine_p = -math.inf
+        for k in range(GRID_POINTS):
+            q = _payoff_at(new_lo + k * fine, cos_phi, psi, rho, nu)
+            if q > fine_p:
+                fine_p = q
+                fine_k = k
+        lo, step, points, best_k, best_p = new_lo, fine, GRID_POINTS, fine_k, fine_p
+    return lo + best_k * step, best_p
 
 
 @numba.njit(cache=True)
@@ -152,6 +190,105 @@ def _radial_bound_flat(psi_d, phi_d, psi_a, rho, nu, out):
     for i in range(psi_d.shape[0]):
         rel = psi_a[i] - psi_d[i]
         out[i] = math.acos(math.cos(phi_d[i]) * math.cos(rel)) - max(rho[i] - 1.0, 0.0) / nu
+
+
+@numba.njit(cache=True)
+def _pair_payoff(psi_d: float, phi_d: float, x: float, y: float, radius: float, nu: float) -> float:
+    rel = math.atan2(y, x) - psi_d
+    rel = math.pi - ((math.pi - rel) % (2.0 * math.pi))
+    _, p = _solve_relative(math.cos(phi_d), rel, math.hypot(x, y) / radius, nu)
+    return radius * p
+
+
+@numba.njit(cache=True)
+def _lazy_argmin_flat(defenders, intruders, allowed, radius, nu, over_defenders, index, value):
+    # rows: (game, intruder) when over_defenders else (game, defender); see lazy_argmin
+    b, n, m = allowed.shape
+    outer = m if over_defenders else n
+    inner = n if over_defenders else m
+    for g in range(b):
+        for o in range(outer):
+            best = math.inf
+            best_i = -1
+            # lower bounds first, so the exact solve runs only where it can change the answer
+            bounds = np.full(inner, math.inf)
+            for i in range(inner):
+                d = i if over_defenders else o
+                a = o if over_defenders else i
+                if allowed[g, d, a]:
+                    x, y = intruders[g, a, 0], intruders[g, a, 1]
+                    rel = math.atan2(y, x) - defenders[g, d, 0]
+                    rho = math.hypot(x, y) / radius
+                    bounds[i] = radius * (math.acos(math.cos(defenders[g, d, 1]) * math.cos(rel))
+                                          - max(rho - 1.0, 0.0) / nu)
+            for i in np.argsort(bounds, kind="mergesort"):
+                if bounds[i] == math.inf or bounds[i] > best:
+                    break
+                d = i if over_defenders else o
+                a = o if over_defenders else i
+                p = _pair_payoff(defenders[g, d, 0], defenders[g, d, 1], intruders[g, a, 0],
+                                 intruders[g, a, 1], radius, nu)
+                if p < best or (p == best and i < best_i):
+                    best = p
+                    best_i = i
+            index[g, o] = best_i
+            value[g, o] = best
+
+
+def lazy_argmin(
+    defenders: np.ndarray,
+    intruders: np.ndarray,
+    allowed: np.ndarray,
+    radius: float,
+    speed_ratio: float = 1.0,
+    over: str = "defenders",
+) -> tuple[np.ndarray, np.ndarray]:
+    """Argmin of the payoff ``p*`` over allowed pairs, solving only pairs that can win.
+
+    The radial payoff (``theta = psi``) is a lower bound on ``p*``; pairs are visited in order
+    of that bound and the scan stops once the bound exceeds the best exact payoff. Equals
+    ``argmin(where(allowed, payoff_matrix(...), inf))`` along the chosen axis, ties to the
+    lowest index, ``-1`` and ``inf`` where nothing is allowed.
+
+    Shapes:
+        defenders ``(B, N, 2)``, intruders ``(B, M, 2)``, allowed ``(B, N, M)``; returns index
+        and value of shape ``(B, M)`` for ``over="defenders"`` (each intruder's most threatening
+        defender) or ``(B, N)`` for ``over="intruders"`` (each defender's lowest-payoff intruder).
+    """
+    over_defenders = over == "defenders"
+    b, n, m = allowed.shape
+    shape = (b, m) if over_defenders else (b, n)
+    index = np.empty(shape, dtype=np.int64)
+    value = np.empty(shape)
+    _lazy_argmin_flat(np.ascontiguousarray(defenders, dtype=float),
+                      np.ascontiguousarray(intruders, dtype=float),
+                      np.ascontiguousarray(allowed, dtype=np.bool_), float(radius),
+                      float(speed_ratio), over_defenders, index, value)
+    return index, value
+
+
+def negative_payoffs(
+    defenders: np.ndarray, intruders: np.ndarray, allowed: np.ndarray, radius: float,
+    speed_ratio: float = 1.0,
+) -> np.ndarray:
+    """Payoff of every allowed pair that can be negative, ``+inf`` elsewhere.
+
+    Exactly what the expert needs: pairs whose radial lower bound is already ``>= 0`` cannot
+    be strongly assigned and are not solved.
+
+    Shapes:
+        defenders ``(B, N, 2)``, intruders ``(B, M, 2)``, allowed ``(B, N, M)`` -> ``(B, N, M)``.
+    """
+    d = defenders[:, :, None, :]
+    a = intruders[:, None, :, :]
+    bound = radial_payoff_bound(d, a, radius, speed_ratio)
+    out = np.full(allowed.shape, np.inf)
+    gb, gi, gj = np.nonzero(allowed & (bound < 0))
+    if gb.size:
+        _, p = solve_pairs(defenders[gb, gi], intruders[gb, gj], radius, speed_ratio,
+                           validate=False)
+        out[gb, gi, gj] = p
+    return out
 
 
 def _validate(defenders: np.ndarray, intruders: np.ndarray, radius: float, speed_ratio: float):

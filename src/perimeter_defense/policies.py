@@ -39,9 +39,12 @@ class ExpertPolicy(Policy):
     name = "expert"
 
     def act(self, game: Game) -> np.ndarray:
-        p = game.payoffs()
-        return np.stack([expert_assignment(p[k]) for k in range(game.batch)]) \
-            if game.batch else np.zeros((0, p.shape[1]), dtype=np.int64)
+        # only pairs that can be negative matter to the matching (seed eq. 5)
+        p = game.negative_payoffs()
+        targets = np.full(p.shape[:2], -1, dtype=np.int64)
+        for k in range(game.batch):  # one linear assignment per game
+            targets[k] = expert_assignment(p[k])
+        return targets
 
 
 class GreedyPolicy(Policy):
@@ -54,10 +57,8 @@ class GreedyPolicy(Policy):
 
     def act(self, game: Game) -> np.ndarray:
         reach = khop_perceived(game.observation(), game.perception_config.hops)
-        p = np.where(reach, game.payoffs(), np.inf)
-        best = np.argmin(p, axis=-1) if p.shape[-1] else np.zeros(p.shape[:2], dtype=np.int64)
-        has = np.isfinite(p).any(axis=-1) if p.shape[-1] else np.zeros(p.shape[:2], dtype=bool)
-        return np.where(has, best, -1)
+        best, _ = game.lowest_payoff(reach, over="intruders")
+        return best
 
 
 class RandomPolicy(Policy):

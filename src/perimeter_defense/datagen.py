@@ -1,0 +1,412 @@
+"""Expert demonstrations for imitation learning (seed section 4.5; GAME.md section 6).
+
+A *sample* is one game state; a *demonstration* is one labelled defender of it: its learning
+inputs (:mod:`perimeter_defense.features`) and the expert's choice written as a candidate slot.
+
+A dataset is a folder of shards ``<part>-<index>.npz`` and a ``manifest.json`` holding the
+configuration of each part, its seed, counts and the sha256 of every shard. Shard ``i`` of a
+part is a pure function of (configuration, ``i``), so an interrupted run resumes by writing the
+shards that are missing and ends with the very files an uninterrupted run writes.
+
+Parts:
+- ``initial``: states drawn from the scenario family (the paper's demonstrations);
+- ``rollout-<r>``: states visited by rolling out a policy (DAgger-style aggregation when that
+  policy is the learned one), each labelled by the expert. Every round ``r`` is a new part.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import PerimeterDefenseError
+from .expert import expert_assignment
+from .features import (
+    DEAD,
+    LABELLED,
+    NO_TARGET,
+    NOT_A_CANDIDATE,
+    candidate_payoffs,
+    intruder_block,
+)
+from .game import Game, GameConfig
+from .geometry import payoff_matrix
+from .io import atomic_path, atomic_write_text
+from .perception import PerceptionConfig, observe
+from .scenarios import SCENARIOS, ScenarioConfig, sample_scenario
+
+MANIFEST = "manifest.json"
+FORMAT = "perimeter-defense-demonstrations/1"
+SPLITS = ("train", "val", "test")
+#: Scenario seeds of a dataset lie above this offset, far from the small seeds used to evaluate.
+_SEED_OFFSET = 10**10
+_PART_STRIDE = 10**8
+
+
+@dataclass(frozen=True)
+class DatagenConfig:
+    """What one part of a demonstration dataset holds."""
+
+    samples: int = 1000
+    """Game states to record (each gives one demonstration per alive defender)."""
+    team_size: int = 10
+    """N defenders against N intruders."""
+    seed: int = 0
+    """Seed of the dataset; shard i is a pure function of (seed, round, i)."""
+    shard_size: int = 2000
+    """States per shard file."""
+    scenario: str = "paper"
+    """Scenario family the states are drawn from."""
+    n_intruder_features: int = 10
+    """N_A^f: intruders sensed per defender (candidate slots)."""
+    n_defender_features: int = 3
+    """N_D^f: communication neighbours per defender."""
+    communication_range: float = 1.0
+    """r_c (m)."""
+    speed_ratio: float = 1.0
+    """nu = v_A / v_D."""
+    rollout_policy: str | None = None
+    """Record the states visited by this policy's games instead of initial states."""
+    rollout_checkpoint: str | None = None
+    """Checkpoint of a learned rollout policy (default: the shipped one)."""
+    round: int = 0
+    """Aggregation round of a rollout part (each round is a separate part with its own seeds)."""
+    record_every: int = 20
+    """Rollouts: keep one state every this many steps of each game."""
+    replan_every: int = 5
+    """Rollouts: the policy re-plans every this many steps (and at every event)."""
+
+    def __post_init__(self) -> None:
+        for name in ("samples", "team_size", "shard_size", "record_every", "replan_every",
+                     "n_intruder_features"):
+            if getattr(self, name) < 1:
+                raise PerimeterDefenseError(f"{name} must be at least 1; got {getattr(self, name)!r}")
+        if self.seed < 0 or self.round < 0:
+            raise PerimeterDefenseError(f"seed and round must be non-negative; got {self.seed}, "
+                                        f"{self.round}")
+        if self.scenario not in SCENARIOS:
+            raise PerimeterDefenseError(
+                f"unknown scenario {self.scenario!r}; choose one of {', '.join(SCENARIOS)}"
+            )
+        if self.rollout_policy is None and self.round != 0:
+            raise PerimeterDefenseError("round applies to rollout parts only (give a rollout policy)")
+
+    @property
+    def part(self) -> str:
+        return "initial" if self.rollout_policy is None else f"rollout-{self.round}"
+
+    @property
+    def n_shards(self) -> int:
+        return -(-self.samples // self.shard_size)
+
+    def shard_samples(self, index: int) -> int:
+        return min(self.shard_size, self.samples - index * self.shard_size)
+
+    def perception(self) -> PerceptionConfig:
+        return PerceptionConfig(n_intruder_features=self.n_intruder_features,
+                                n_defender_features=self.n_defender_features,
+                                communication_range=self.communication_range)
+
+    def scenario_seed(self, index: int) -> int:
+        """Seed of the first game of shard ``index``."""
+        part = 0 if self.rollout_policy is None else 1 + self.round
+        return (_SEED_OFFSET * (1 + self.seed) + _PART_STRIDE * part
+                + index * self.shard_size * 4)
+
+
+def label_states(
+    defenders: np.ndarray,
+    intruders: np.ndarray,
+    defender_alive: np.ndarray,
+    intruder_alive: np.ndarray,
+    radius: float,
+    config: DatagenConfig,
+) -> dict[str, np.ndarray]:
+    """Perception, learning inputs and expert labels of a batch of states.
+
+    Shapes:
+        defenders ``(S, N, 2)``, intruders ``(S, M, 2)``, alive masks ``(S, N)``, ``(S, M)``
+        -> arrays keyed ``intruders (S, N, F_A, 4)``, ``candidate_mask (S, N, F_A)``,
+        ``neighbours (S, N, F_D, 3)``, ``neighbour_mask (S, N, F_D)``, ``neighbour_index
+        (S, N, F_D)``, ``alive (S, N)``, ``label (S, N)``, ``status (S, N)``.
+    """
+    obs = observe(defenders, intruders, radius, defender_alive, intruder_alive,
+                  config.perception())
+    p = payoff_matrix(defenders, intruders, radius, config.speed_ratio)
+    p = np.where(defender_alive[:, :, None] & intruder_alive[:, None, :], p, np.inf)
+    targets = np.stack([expert_assignment(p[k]) for k in range(p.shape[0])]) \
+        if p.shape[0] else np.zeros(defenders.shape[:2], dtype=np.int64)
+    from .features import expert_slots
+
+    label, status = expert_slots(obs, targets, defender_alive)
+    return {
+        "intruders": intruder_block(obs, candidate_payoffs(obs, p, radius)),
+        "candidate_mask": obs.candidate_mask,
+        "neighbours": obs.defender_features.astype(np.float32),
+        "neighbour_mask": obs.neighbour_mask,
+        "neighbour_index": obs.neighbours.astype(np.int16),
+        "alive": defender_alive.copy(),
+        "label": label,
+        "status": status,
+    }
+
+
+def _initial_states(config: DatagenConfig, index: int):
+    s = config.shard_samples(index)
+    sc = sample_scenario(config.team_size, seed=config.scenario_seed(index), games=s,
+                         config=ScenarioConfig(name=config.scenario))
+    b, n, m = s, config.team_size, config.team_size
+    return (sc.defenders, sc.intruders, np.ones((b, n), bool), np.ones((b, m), bool), sc.radius)
+
+
+def _rollout_states(config: DatagenConfig, index: int):
+    from .policies import make_policy
+
+    want = config.shard_samples(index)
+    options = {"checkpoint": config.rollout_checkpoint} if config.rollout_checkpoint else {}
+    policy = make_policy(config.rollout_policy, **options)
+    game_config = GameConfig(intruder_speed=config.speed_ratio, replan_every=config.replan_every)
+    states: list[tuple] = []
+    collected = 0
+    seed = config.scenario_seed(index)
+    batch = max(1, min(64, want // 10 + 1))
+    while collected < want:
+        sc = sample_scenario(config.team_size, seed=seed, games=batch,
+                             config=ScenarioConfig(name=config.scenario))
+        game = Game(sc, game_config, config.perception())
+        policy.reset(game, np.random.default_rng(seed))
+        since, replan = 0, True
+        targets = np.full(game.defender_alive.shape, -1, dtype=np.int64)
+        opponents = None
+        while not game.done.all() and collected < want:
+            if int(game.steps.max()) % config.record_every == 0:
+                keep = ~game.done & game.defender_alive.any(axis=1)
+                k = np.flatnonzero(keep)[: want - collected]
+                if k.size:
+                    states.append((game.defenders[k].copy(), game.intruders[k].copy(),
+                                   game.defender_alive[k].copy(), game.intruder_alive[k].copy()))
+                    collected += k.size
+            if replan or since >= config.replan_every:
+                targets = policy.act(game)
+                opponents = game.intruder_opponents(targets)
+                since = 0
+            replan = bool(game.step(targets, opponents).any())
+            since += 1
+        seed += batch
+    d, a, da, aa = (np.concatenate([s[i] for s in states]) for i in range(4))
+    return d, a, da, aa, float(sc.radius)
+
+
+def make_shard(config: DatagenConfig, index: int) -> dict[str, np.ndarray]:
+    """The arrays of shard ``index``: a pure function of ``(config, index)``.
+
+    Besides the :func:`label_states` arrays it holds the states themselves (``defenders``,
+    ``intruders``, ``intruder_alive``, ``radius``) and ``split (S,)``: 0 train, 1 val, 2 test,
+    exactly 60/20/20 within the shard up to rounding.
+    """
+    if config.rollout_policy is None:
+        d, a, da, aa, radius = _initial_states(config, index)
+    else:
+        d, a, da, aa, radius = _rollout_states(config, index)
+    out = label_states(d, a, da, aa, radius, config)
+    s = d.shape[0]
+    rng = np.random.default_rng([config.seed, config.round, index, 7])
+    split = np.zeros(s, dtype=np.int8)
+    order = rng.permutation(s)
+    split[order[int(round(0.6 * s)):int(round(0.8 * s))]] = 1
+    split[order[int(round(0.8 * s)):]] = 2
+    out.update(defenders=d.astype(np.float32), intruders_state=a.astype(np.float32),
+               intruder_alive=aa, radius=np.float64(radius), split=split)
+    return out
+
+
+def _counts(status: np.ndarray, split: np.ndarray) -> dict[str, int]:
+    return {
+        "samples": int(status.shape[0]),
+        "defenders": int((status != DEAD).sum()),
+        "labelled": int((status == LABELLED).sum()),
+        "no_target": int((status == NO_TARGET).sum()),
+        "not_a_candidate": int((status == NOT_A_CANDIDATE).sum()),
+        **{f"{name}_samples": int((split == k).sum()) for k, name in enumerate(SPLITS)},
+    }
+
+
+def sha256_file(path: str | os.PathLike) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _write_shard(job: tuple[DatagenConfig, int, str]) -> tuple[int, str, dict[str, int]]:
+    config, index, folder = job
+    if config.rollout_policy is not None:
+        import torch
+
+        torch.set_num_threads(1)  # one process per core already
+    arrays = make_shard(config, index)
+    path = Path(folder) / shard_name(config.part, index)
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as f:
+            np.savez(f, **arrays)
+    return index, sha256_file(path), _counts(arrays["status"], arrays["split"])
+
+
+def shard_name(part: str, index: int) -> str:
+    return f"{part}-{index:05d}.npz"
+
+
+def read_manifest(folder: str | os.PathLike) -> dict:
+    """The manifest of a dataset folder (an empty one if there is none yet)."""
+    path = Path(folder) / MANIFEST
+    if not path.exists():
+        return {"format": FORMAT, "parts": {}}
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise PerimeterDefenseError(f"cannot read {str(path)!r}: {exc}") from None
+    if not isinstance(data, dict) or data.get("format") != FORMAT:
+        raise PerimeterDefenseError(f"{str(path)!r} is not a demonstration manifest ({FORMAT})")
+    return data
+
+
+def _totals(part: dict) -> dict[str, int]:
+    total: dict[str, int] = {}
+    for shard in part["shards"].values():
+        for key, value in shard["counts"].items():
+            total[key] = total.get(key, 0) + value
+    return total
+
+
+def generate(
+    config: DatagenConfig,
+    folder: str | os.PathLike,
+    workers: int = 1,
+    progress: bool = False,
+    max_new_shards: int | None = None,
+) -> dict:
+    """Write (or complete) one part of a dataset; returns the part's manifest entry.
+
+    Args:
+        config: what to record.
+        folder: dataset folder; other parts already in it are kept.
+        workers: processes (each writes its own shards).
+        progress: show a progress bar.
+        max_new_shards: stop after writing this many shards (the rest are written by a later
+            call with the same configuration, as after an interruption).
+
+    Raises:
+        PerimeterDefenseError: the folder already holds this part with another configuration.
+    """
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    manifest = read_manifest(folder)
+    wanted = asdict(config)
+    part = manifest["parts"].get(config.part)
+    if part is not None and part["config"] != wanted:
+        changed = sorted(k for k in wanted if part["config"].get(k) != wanted[k])
+        raise PerimeterDefenseError(
+            f"{str(folder)!r} already holds part {config.part!r} made with other settings "
+            f"({', '.join(changed)}); use another folder or the same settings to resume"
+        )
+    if part is None:
+        part = {"config": wanted, "shards": {}}
+        manifest["parts"][config.part] = part
+    todo = []
+    for i in range(config.n_shards):
+        entry = part["shards"].get(str(i))
+        path = folder / shard_name(config.part, i)
+        if entry is not None and path.exists() and sha256_file(path) == entry["sha256"]:
+            continue
+        part["shards"].pop(str(i), None)
+        todo.append(i)
+    if max_new_shards is not None:
+        todo = todo[:max_new_shards]
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        done = sum(config.shard_samples(int(i)) for i in part["shards"])
+        bar = tqdm(total=config.samples, initial=done, unit="state", desc=f"generate {config.part}")
+
+    def record(result: tuple[int, str, dict[str, int]]) -> None:
+        index, digest, counts = result
+        part["shards"][str(index)] = {"file": shard_name(config.part, index), "sha256": digest,
+                                      "counts": counts}
+        part["shards"] = dict(sorted(part["shards"].items(), key=lambda kv: int(kv[0])))
+        part["totals"] = _totals(part)
+        part["complete"] = len(part["shards"]) == config.n_shards
+        atomic_write_text(folder / MANIFEST, json.dumps(manifest, indent=1) + "\n")
+        if bar is not None:
+            bar.update(counts["samples"])
+
+    jobs = [(config, i, str(folder)) for i in todo]
+    try:
+        if workers <= 1 or len(jobs) <= 1:
+            for job in jobs:
+                record(_write_shard(job))
+        else:
+            import multiprocessing
+
+            with multiprocessing.get_context("fork").Pool(min(workers, len(jobs))) as pool:
+                for result in pool.imap_unordered(_write_shard, jobs):
+                    record(result)
+    finally:
+        if bar is not None:
+            bar.close()
+    part["totals"] = _totals(part)
+    part["complete"] = len(part["shards"]) == config.n_shards
+    atomic_write_text(folder / MANIFEST, json.dumps(manifest, indent=1) + "\n")
+    return part
+
+
+def summary_lines(part: dict) -> list[str]:
+    """Human-readable counts of a part, with the share of defenders left unlabelled."""
+    t = part.get("totals", {})
+    defenders = max(t.get("defenders", 0), 1)
+    return [
+        f"part {part['config']['rollout_policy'] and 'rollout' or 'initial'}: "
+        f"{t.get('samples', 0)} states, {t.get('labelled', 0)} demonstrations "
+        f"(train/val/test states {t.get('train_samples', 0)}/{t.get('val_samples', 0)}/"
+        f"{t.get('test_samples', 0)})",
+        f"  defenders with no expert target: {t.get('no_target', 0) / defenders:.2%}; "
+        f"expert target not among the candidates: {t.get('not_a_candidate', 0) / defenders:.2%} "
+        f"(both masked out of the loss)",
+    ]
+
+
+def load_split(folder: str | os.PathLike, split: str, verify: bool = True) -> list[dict]:
+    """The arrays of every shard of a dataset, restricted to one split.
+
+    Raises:
+        PerimeterDefenseError: missing folder, manifest or shard, or a checksum mismatch.
+    """
+    if split not in SPLITS:
+        raise PerimeterDefenseError(f"unknown split {split!r}; choose one of {', '.join(SPLITS)}")
+    folder = Path(folder)
+    if not (folder / MANIFEST).exists():
+        raise PerimeterDefenseError(f"{str(folder)!r} holds no {MANIFEST}; run generate first")
+    manifest = read_manifest(folder)
+    code = SPLITS.index(split)
+    out = []
+    for name, part in manifest["parts"].items():
+        for entry in part["shards"].values():
+            path = folder / entry["file"]
+            if not path.exists():
+                raise PerimeterDefenseError(f"shard {str(path)!r} of part {name!r} is missing")
+            if verify and sha256_file(path) != entry["sha256"]:
+                raise PerimeterDefenseError(f"shard {str(path)!r} does not match its checksum")
+            try:
+                with np.load(path) as z:
+                    keep = z["split"] == code
+                    out.append({k: (z[k][keep] if z[k].ndim and z[k].shape[0] == keep.shape[0]
+                                    else z[k]) for k in z.files})
+            except (OSError, ValueError, KeyError) as exc:
+                raise PerimeterDefenseError(f"cannot read shard {str(path)!r}: {exc}") from None
+    return out

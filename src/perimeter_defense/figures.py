@@ -1,0 +1,188 @@
+"""The paper's figures as functions of result rows or recorded games (seed Figures 5-10).
+
+Every function takes data and returns a matplotlib :class:`~matplotlib.figure.Figure` on the
+Agg canvas (no pyplot state); the caller saves it. Curves are the fraction of intruders caught,
+mean over trials with a band of one standard deviation (population, as in
+:mod:`perimeter_defense.tables`).
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from .errors import PerimeterDefenseError
+from .tables import POLICY_ORDER, SMALL_SCALE_MAX
+
+#: One colour per policy, the same in every figure.
+POLICY_COLORS = {"gnn": "tab:blue", "expert": "black", "greedy": "tab:orange",
+                 "random": "tab:green", "mlp": "tab:red"}
+
+
+def _figure(size: tuple[float, float]) -> Figure:
+    fig = Figure(figsize=size, layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _fraction(row: dict[str, Any]) -> float:
+    m = row.get("n_intruders")
+    m = int(m) if m is not None else int(row["team_size"])
+    return int(row["captures"]) / m if m else 0.0
+
+
+def _sort_key(value: Any) -> tuple[int, Any]:
+    if isinstance(value, str):
+        return (POLICY_ORDER.index(value) if value in POLICY_ORDER else len(POLICY_ORDER), value)
+    return (0, value)
+
+
+def curves(rows: Sequence[dict[str, Any]], x: str, group: str
+           ) -> dict[Any, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Mean and std of the fraction caught per ``group`` value, as functions of ``x``.
+
+    Shapes:
+        returns ``{group value: (xs (K,), mean (K,), std (K,))}``, xs sorted.
+    """
+    buckets: dict[Any, dict[Any, list[float]]] = defaultdict(lambda: defaultdict(list))
+    for row in rows:
+        if row.get(x) is None:
+            raise PerimeterDefenseError(f"result rows lack the field {x!r} this figure plots")
+        buckets[row.get(group)][row[x]].append(_fraction(row))
+    out = {}
+    for key in sorted(buckets, key=_sort_key):
+        xs = sorted(buckets[key])
+        values = [np.asarray(buckets[key][v]) for v in xs]
+        out[key] = (np.asarray(xs, dtype=float), np.array([v.mean() for v in values]),
+                    np.array([v.std() for v in values]))
+    return out
+
+
+def _draw_curves(ax: Axes, data: dict, label, color=None) -> None:
+    for key, (xs, mean, std) in data.items():
+        c = color(key) if color else None
+        line = ax.plot(xs, mean, marker="o", ms=4, lw=1.5, label=label(key), color=c)[0]
+        ax.fill_between(xs, np.clip(mean - std, 0, 1), np.clip(mean + std, 0, 1),
+                        color=line.get_color(), alpha=0.18, lw=0)
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_ylabel("fraction of intruders caught")
+    ax.grid(alpha=0.3)
+    if data:
+        ax.legend(fontsize=8)
+
+
+def _require(rows: Sequence[dict[str, Any]], what: str) -> None:
+    if not rows:
+        raise PerimeterDefenseError(f"no result rows to plot {what}")
+
+
+def plot_fraction_by_team_size(rows: Sequence[dict[str, Any]], title: str | None = None
+                               ) -> Figure:
+    """Fraction caught against team size per policy, small and large scales (seed Figure 5)."""
+    _require(rows, "the fraction caught by team size")
+    scales = [("small scale (N <= 10)", [r for r in rows if int(r["team_size"]) <= SMALL_SCALE_MAX]),
+              ("large scale (N > 10)", [r for r in rows if int(r["team_size"]) > SMALL_SCALE_MAX])]
+    scales = [(name, part) for name, part in scales if part]
+    fig = _figure((5.2 * len(scales), 4.0))
+    axes = fig.subplots(1, len(scales), squeeze=False)[0]
+    for ax, (name, part) in zip(axes, scales):
+        _draw_curves(ax, curves(part, "team_size", "policy"), str,
+                     lambda p: POLICY_COLORS.get(p))
+        ax.set_xlabel("team size N")
+        ax.set_title(name)
+    if title:
+        fig.suptitle(title)
+    return fig
+
+
+@dataclass
+class TopView:
+    """One panel of a top-view figure: the instant, the dome and what happened before."""
+
+    snapshot: Any
+    """A :class:`~perimeter_defense.game.Snapshot`."""
+    radius: float
+    title: str
+    events: list = None  # type: ignore[assignment]
+    history: list | None = None
+
+
+def plot_top_views(panels: Sequence[TopView], ncols: int | None = None,
+                   title: str | None = None) -> Figure:
+    """Top views side by side, drawn by :func:`perimeter_defense.plotting.plot_top_view`
+    (seed Figures 6 and 7)."""
+    from .plotting import plot_top_view
+
+    if not panels:
+        raise PerimeterDefenseError("no games to draw")
+    ncols = ncols or len(panels)
+    nrows = -(-len(panels) // ncols)
+    fig = _figure((4.4 * ncols, 4.2 * nrows))
+    axes = fig.subplots(nrows, ncols, squeeze=False).ravel()
+    for ax, panel in zip(axes, panels):
+        plot_top_view(panel.snapshot, panel.radius, title=panel.title, ax=ax,
+                      events=panel.events or [])
+    for ax in axes[len(panels):]:
+        ax.set_visible(False)
+    if title:
+        fig.suptitle(title)
+    return fig
+
+
+def top_view_of(cell, title: str | None = None, at_end: bool = True) -> TopView:
+    """Play ``cell`` (a :class:`~perimeter_defense.evaluation.Cell`) and keep its last instant."""
+    from .evaluation import play_cell
+    from .plotting import events_from_result
+
+    result = play_cell(cell, record=True, record_every=25)
+    snap = result.history[-1] if at_end else result.history[0]
+    captures = int(result.captures[0])
+    text = title or (f"{cell.policy}: {cell.team_size} vs {result.outcome.shape[1]}, "
+                     f"{captures} captures")
+    return TopView(snap, result.radius, text, events_from_result(result), result.history)
+
+
+def plot_sample_efficiency(rows: Sequence[dict[str, Any]], title: str | None = None) -> Figure:
+    """Fraction caught against team size, one curve per number of demonstrations
+    (seed Figure 8). Rows need a ``demonstrations`` field."""
+    _require(rows, "sample efficiency")
+    fig = _figure((5.6, 4.0))
+    ax = fig.subplots()
+    _draw_curves(ax, curves(rows, "team_size", "demonstrations"),
+                 lambda d: f"{d:,} demonstrations" if isinstance(d, (int, float)) else str(d))
+    ax.set_xlabel("team size N")
+    ax.set_title(title or "sample efficiency")
+    return fig
+
+
+def plot_fraction_by_radius(rows: Sequence[dict[str, Any]], title: str | None = None) -> Figure:
+    """Fraction caught against the dome radius at a fixed team size (seed Figure 9)."""
+    _require(rows, "the fraction caught by radius")
+    fig = _figure((5.6, 4.0))
+    ax = fig.subplots()
+    _draw_curves(ax, curves(rows, "radius", "policy"), str, lambda p: POLICY_COLORS.get(p))
+    ax.set_xlabel("perimeter radius R (m)")
+    sizes = sorted({int(r["team_size"]) for r in rows})
+    ax.set_title(title or f"N = {', '.join(map(str, sizes))}")
+    return fig
+
+
+def plot_fraction_by_sensed(rows: Sequence[dict[str, Any]], title: str | None = None) -> Figure:
+    """Fraction caught against team size, one curve per number of intruders sensed N_A^f
+    (seed Figure 10)."""
+    _require(rows, "the fraction caught by intruders sensed")
+    fig = _figure((5.6, 4.0))
+    ax = fig.subplots()
+    data = curves(rows, "team_size", "n_intruder_features")
+    _draw_curves(ax, data, lambda k: f"N_A^f = {k}")
+    ax.set_xlabel("team size N")
+    policies = sorted({str(r["policy"]) for r in rows}, key=_sort_key)
+    ax.set_title(title or f"{', '.join(policies)}: intruders sensed")
+    return fig

@@ -1,0 +1,377 @@
+"""Imitation of the expert (seed section 4.5): cross-entropy against the expert's candidate slot.
+
+The paper's recipe is the default: Adam with ``betas = (0.5, 0.999)``, learning rate
+cosine-annealed from ``5e-3`` to ``1e-6`` over the epochs. Each epoch logs the training loss and
+the validation accuracy (agreement with the expert on labelled defenders) to ``metrics.csv``
+(and TensorBoard when it is installed), and saves ``last.pt`` (everything needed to resume)
+and, when validation accuracy improves, ``best.pt`` (weights and configuration only).
+
+Checkpoints are plain dictionaries of tensors and numbers, read back with
+``torch.load(weights_only=True)``, so loading one never unpickles arbitrary objects.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from .datagen import load_split, read_manifest, sha256_file
+from .errors import PerimeterDefenseError
+from .features import FeatureConfig, assemble_inputs, input_dim, shift_from_neighbours
+from .io import atomic_path, atomic_write_text
+from .models import MODEL_KINDS, DecisionNetwork, ModelConfig, build_model
+from .perception import PerceptionConfig
+
+CHECKPOINT_FORMAT = "perimeter-defense-checkpoint/1"
+METRIC_FIELDS = ("epoch", "lr", "train_loss", "train_accuracy", "val_loss", "val_accuracy",
+                 "seconds")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Training recipe (seed section 4.5)."""
+
+    model: str = "gnn"
+    """gnn or mlp."""
+    hops: int = 3
+    """K of the graph filters."""
+    payoff_feature: bool = True
+    """Give each candidate's payoff p*/R as a 4th intruder feature."""
+    epochs: int = 20
+    """Passes over the training split."""
+    batch_size: int = 64
+    """Game states per gradient step."""
+    lr: float = 5e-3
+    """Initial learning rate."""
+    lr_min: float = 1e-6
+    """Final learning rate of the cosine schedule."""
+    beta1: float = 0.5
+    """Adam's first-moment decay."""
+    beta2: float = 0.999
+    """Adam's second-moment decay."""
+    seed: int = 0
+    """Seed of the initial weights and of the batch order."""
+    max_train_samples: int | None = None
+    """Use at most this many training states (the first ones); None: all."""
+
+    def __post_init__(self) -> None:
+        if self.model not in MODEL_KINDS:
+            raise PerimeterDefenseError(
+                f"unknown model {self.model!r}; choose one of {', '.join(MODEL_KINDS)}"
+            )
+        for name in ("epochs", "batch_size"):
+            if getattr(self, name) < 1:
+                raise PerimeterDefenseError(f"{name} must be at least 1; got {getattr(self, name)!r}")
+        if self.hops < 0:
+            raise PerimeterDefenseError(f"hops must be non-negative; got {self.hops!r}")
+        if not 0 < self.lr_min <= self.lr:
+            raise PerimeterDefenseError(f"need 0 < lr_min <= lr; got {self.lr_min!r}, {self.lr!r}")
+
+
+@dataclass
+class Tensors:
+    """One split in memory.
+
+    Shapes:
+        x ``(S, N, D)``, shift ``(S, N, N)``, mask ``(S, N, F_A)``, label ``(S, N)`` (``-1``:
+        left out of the loss).
+    """
+
+    x: torch.Tensor
+    shift: torch.Tensor
+    mask: torch.Tensor
+    label: torch.Tensor
+
+    def __len__(self) -> int:
+        return int(self.x.shape[0])
+
+
+def load_tensors(folder: str | os.PathLike, split: str, features: FeatureConfig,
+                 limit: int | None = None) -> Tensors:
+    """Learning inputs of one split of a dataset (every shard, all parts), padded to one ``N``."""
+    shards = load_split(folder, split)
+    if not shards:
+        raise PerimeterDefenseError(f"dataset {str(folder)!r} has no shards")
+    n = max(s["alive"].shape[1] for s in shards)
+    xs, shifts, masks, labels = [], [], [], []
+    for s in shards:
+        k = s["alive"].shape[1]
+        x = assemble_inputs(s["intruders"], s["candidate_mask"], s["neighbours"],
+                            s["neighbour_mask"], features)
+        sh = shift_from_neighbours(s["neighbour_index"].astype(np.int64), s["neighbour_mask"])
+        pad = n - k
+        xs.append(np.pad(x, ((0, 0), (0, pad), (0, 0))))
+        shifts.append(np.pad(sh, ((0, 0), (0, pad), (0, pad))))
+        masks.append(np.pad(s["candidate_mask"], ((0, 0), (0, pad), (0, 0))))
+        labels.append(np.pad(s["label"].astype(np.int64), ((0, 0), (0, pad)),
+                             constant_values=-1))
+    t = Tensors(*(torch.from_numpy(np.concatenate(a)) for a in (xs, shifts, masks, labels)))
+    if limit is not None:
+        t = Tensors(t.x[:limit], t.shift[:limit], t.mask[:limit], t.label[:limit])
+    return t
+
+
+def _dataset_perception(folder: str | os.PathLike) -> tuple[PerceptionConfig, int]:
+    manifest = read_manifest(folder)
+    if not manifest["parts"]:
+        raise PerimeterDefenseError(f"dataset {str(folder)!r} is empty; run generate first")
+    configs = [p["config"] for p in manifest["parts"].values()]
+    keys = ("n_intruder_features", "n_defender_features", "communication_range")
+    first = configs[0]
+    for c in configs[1:]:
+        if any(c[k] != first[k] for k in keys):
+            raise PerimeterDefenseError(
+                f"parts of {str(folder)!r} disagree on the perception settings {keys}"
+            )
+    return (PerceptionConfig(n_intruder_features=first["n_intruder_features"],
+                             n_defender_features=first["n_defender_features"],
+                             communication_range=first["communication_range"]),
+            first["team_size"])
+
+
+def _perception_dict(p: PerceptionConfig) -> dict:
+    return {"n_intruder_features": p.n_intruder_features,
+            "n_defender_features": p.n_defender_features,
+            "communication_range": p.communication_range,
+            "field_of_view": p.field_of_view,
+            "sensing_range": p.sensing_range}
+
+
+def _loss_and_hits(model: DecisionNetwork, batch: Tensors) -> tuple[torch.Tensor, int, int]:
+    logits = model(batch.x, batch.shift, batch.mask)
+    flat_logits = logits.reshape(-1, logits.shape[-1])
+    flat_label = batch.label.reshape(-1)
+    keep = flat_label >= 0
+    if not keep.any():
+        return flat_logits.sum() * 0.0, 0, 0
+    loss = nn.functional.cross_entropy(flat_logits[keep], flat_label[keep])
+    hits = int((flat_logits[keep].argmax(-1) == flat_label[keep]).sum())
+    return loss, hits, int(keep.sum())
+
+
+def evaluate_accuracy(model: DecisionNetwork, data: Tensors, batch_size: int = 512
+                      ) -> tuple[float, float]:
+    """``(mean loss, accuracy)`` over the labelled defenders of ``data``."""
+    model.eval()
+    total_loss, hits, count = 0.0, 0, 0
+    with torch.inference_mode():
+        for start in range(0, len(data), batch_size):
+            sl = slice(start, start + batch_size)
+            loss, h, c = _loss_and_hits(model, Tensors(data.x[sl], data.shift[sl],
+                                                       data.mask[sl], data.label[sl]))
+            total_loss += float(loss) * c
+            hits += h
+            count += c
+    return (total_loss / max(count, 1), hits / max(count, 1))
+
+
+def _save(path: Path, payload: dict) -> None:
+    buffer = io.BytesIO()
+    torch.save(payload, buffer)
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(buffer.getvalue())
+
+
+def load_checkpoint(path: str | os.PathLike) -> tuple[DecisionNetwork, dict]:
+    """A network and the configuration it was trained with, from a checkpoint file.
+
+    Returns:
+        ``(model, meta)``; ``meta`` holds ``model_config``, ``feature_config``, ``perception``,
+        ``train_config`` (plain dicts) and the rest of the checkpoint.
+
+    Raises:
+        PerimeterDefenseError: the file is missing, corrupt, not a checkpoint of this package,
+            or its weights do not fit its configuration.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise PerimeterDefenseError(f"checkpoint {str(path)!r} does not exist")
+    try:
+        data = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises many types for a damaged file
+        raise PerimeterDefenseError(
+            f"checkpoint {str(path)!r} is corrupt or not a torch file: {type(exc).__name__}"
+        ) from None
+    if not isinstance(data, dict) or data.get("format") != CHECKPOINT_FORMAT:
+        raise PerimeterDefenseError(
+            f"{str(path)!r} is not a perimeter-defense checkpoint ({CHECKPOINT_FORMAT})"
+        )
+    try:
+        model_config = ModelConfig.from_dict(data["model_config"])
+        FeatureConfig(**data["feature_config"])
+        PerceptionConfig(**data["perception"])
+        model = build_model(model_config)
+        model.load_state_dict(data["state_dict"])
+    except (KeyError, TypeError, RuntimeError) as exc:
+        raise PerimeterDefenseError(
+            f"checkpoint {str(path)!r} does not match its configuration: {exc}"
+        ) from None
+    model.eval()
+    return model, data
+
+
+def _config_for(data: str | os.PathLike, config: TrainConfig):
+    perception, team_size = _dataset_perception(data)
+    features = FeatureConfig(payoff_feature=config.payoff_feature)
+    model_config = ModelConfig(
+        kind=config.model,
+        input_dim=input_dim(perception.n_intruder_features, perception.n_defender_features,
+                            features),
+        n_candidates=perception.n_intruder_features,
+        hops=config.hops,
+    )
+    return perception, team_size, features, model_config
+
+
+def train(
+    data: str | os.PathLike,
+    out: str | os.PathLike,
+    config: TrainConfig = TrainConfig(),
+    resume: bool = False,
+    progress: bool = False,
+) -> dict:
+    """Train a network on a demonstration dataset; returns the final metrics and paths.
+
+    Args:
+        data: dataset folder written by :func:`perimeter_defense.datagen.generate`.
+        out: run folder (``last.pt``, ``best.pt``, ``metrics.csv``, ``config.json``).
+        config: recipe.
+        resume: continue from ``out/last.pt`` (same recipe and data required).
+        progress: show progress bars.
+    """
+    out = Path(out)
+    perception, team_size, features, model_config = _config_for(data, config)
+    manifest_sha = sha256_file(Path(data) / "manifest.json")
+    torch.manual_seed(config.seed)
+    model = build_model(model_config)
+    optimizer = torch.optim.Adam(model.parameters(), lr=config.lr,
+                                 betas=(config.beta1, config.beta2))
+    scheduler = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=config.epochs,
+                                                           eta_min=config.lr_min)
+    metrics: list[dict] = []
+    start_epoch, best = 0, -1.0
+    if resume:
+        last = out / "last.pt"
+        if not last.exists():
+            raise PerimeterDefenseError(f"cannot resume: {str(last)!r} does not exist")
+        _, saved = load_checkpoint(last)
+        if saved.get("train_config") != asdict(config):
+            raise PerimeterDefenseError(
+                f"cannot resume {str(last)!r}: it was trained with {saved.get('train_config')}"
+            )
+        if saved.get("data_sha256") != manifest_sha:
+            raise PerimeterDefenseError(f"cannot resume {str(last)!r}: the dataset has changed")
+        model.load_state_dict(saved["state_dict"])
+        optimizer.load_state_dict(saved["optimizer"])
+        scheduler.load_state_dict(saved["scheduler"])
+        start_epoch, best, metrics = saved["epoch"], saved["best_val_accuracy"], saved["metrics"]
+    train_data = load_tensors(data, "train", features, config.max_train_samples)
+    val_data = load_tensors(data, "val", features)
+    if len(train_data) == 0:
+        raise PerimeterDefenseError(f"dataset {str(data)!r} has an empty training split")
+    meta = {
+        "format": CHECKPOINT_FORMAT,
+        "model_config": model_config.to_dict(),
+        "feature_config": asdict(features),
+        "perception": _perception_dict(perception),
+        "train_config": asdict(config),
+        "team_size": team_size,
+        "data": str(data),
+        "data_sha256": manifest_sha,
+        "train_samples": len(train_data),
+    }
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / "config.json", json.dumps(meta, indent=1, default=str) + "\n")
+    writer = _tensorboard(out)
+    epochs = range(start_epoch, config.epochs)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=config.epochs, initial=start_epoch, unit="epoch", desc="train")
+    for epoch in epochs:
+        t0 = time.time()
+        model.train()
+        order = torch.randperm(len(train_data),
+                               generator=torch.Generator().manual_seed(config.seed * 100003 + epoch))
+        lr = optimizer.param_groups[0]["lr"]
+        total_loss, hits, count = 0.0, 0, 0
+        for start in range(0, len(train_data), config.batch_size):
+            idx = order[start:start + config.batch_size]
+            batch = Tensors(train_data.x[idx], train_data.shift[idx], train_data.mask[idx],
+                            train_data.label[idx])
+            loss, h, c = _loss_and_hits(model, batch)
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            total_loss += float(loss) * c
+            hits += h
+            count += c
+        scheduler.step()
+        val_loss, val_acc = evaluate_accuracy(model, val_data)
+        row = {"epoch": epoch + 1, "lr": lr, "train_loss": total_loss / max(count, 1),
+               "train_accuracy": hits / max(count, 1), "val_loss": val_loss,
+               "val_accuracy": val_acc, "seconds": time.time() - t0}
+        metrics.append(row)
+        state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+        if val_acc > best:
+            best = val_acc
+            _save(out / "best.pt", {**meta, "state_dict": state, "epoch": epoch + 1,
+                                    "val_accuracy": val_acc})
+        _save(out / "last.pt", {**meta, "state_dict": state, "optimizer": optimizer.state_dict(),
+                                "scheduler": scheduler.state_dict(), "epoch": epoch + 1,
+                                "best_val_accuracy": best, "metrics": metrics})
+        _write_metrics(out / "metrics.csv", metrics)
+        if writer is not None:
+            for key in ("train_loss", "train_accuracy", "val_loss", "val_accuracy", "lr"):
+                writer.add_scalar(key, row[key], epoch + 1)
+        if bar is not None:
+            bar.set_postfix(loss=f"{row['train_loss']:.3f}", val_acc=f"{val_acc:.3f}")
+            bar.update(1)
+    if bar is not None:
+        bar.close()
+    if writer is not None:
+        writer.close()
+    return {"run": str(out), "best": str(out / "best.pt"), "last": str(out / "last.pt"),
+            "best_val_accuracy": best, "epochs": len(metrics),
+            "train_samples": len(train_data), "val_samples": len(val_data),
+            "metrics": metrics}
+
+
+def _write_metrics(path: Path, metrics: list[dict]) -> None:
+    buffer = io.StringIO()
+    w = csv.DictWriter(buffer, fieldnames=METRIC_FIELDS)
+    w.writeheader()
+    for row in metrics:
+        w.writerow({k: row[k] for k in METRIC_FIELDS})
+    atomic_write_text(path, buffer.getvalue())
+
+
+def _tensorboard(out: Path):
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except ImportError:  # tensorboard is optional
+        return None
+    return SummaryWriter(str(out / "tensorboard"))
+
+
+def export_checkpoint(source: str | os.PathLike, target: str | os.PathLike) -> None:
+    """Write the weights and configuration of ``source`` alone (no optimizer state) to
+    ``target``: the small file a package ships."""
+    _, data = load_checkpoint(source)
+    keep = {k: data[k] for k in ("format", "model_config", "feature_config", "perception",
+                                 "train_config", "team_size", "train_samples", "epoch")
+            if k in data}
+    keep["state_dict"] = data["state_dict"]
+    keep["val_accuracy"] = data.get("val_accuracy", data.get("best_val_accuracy"))
+    keep["data_sha256"] = data.get("data_sha256")
+    _save(Path(target), keep)

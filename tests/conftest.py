@@ -1,0 +1,20 @@
+"""Shared fixtures: small seeded scenarios."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    return np.random.default_rng(12345)
+
+
+def random_pairs(rng: np.random.Generator, n: int, radius: float = 1.0, r_max: float = 7.0):
+    """``n`` random defender-intruder pairs: defenders uniform on the dome, intruders outside."""
+    defenders = np.stack([rng.uniform(-np.pi, np.pi, n), np.arcsin(rng.uniform(0, 1, n))], -1)
+    r = radius * rng.uniform(1.0 + 1e-6, r_max, n)
+    a = rng.uniform(-np.pi, np.pi, n)
+    intruders = np.stack([r * np.cos(a), r * np.sin(a)], -1)
+    return defenders, intruders

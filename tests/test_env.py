@@ -1,0 +1,316 @@
+"""The PettingZoo environment: PettingZoo's own API and seed tests, and behaviour checks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("pettingzoo")
+
+from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test  # noqa: E402
+
+from perimeter_defense import (  # noqa: E402
+    GameConfig,
+    PerimeterDefenseError,
+    make_policy,
+    play,
+    sample_scenario,
+)
+from perimeter_defense.env import PerimeterDefenseEnv, env, parallel_env, raw_env  # noqa: E402
+
+# the API test passes reset(options={"options": 1}), which the environment warns about
+pytestmark = pytest.mark.filterwarnings("ignore:reset ignores unknown option")
+
+SMALL = {"n_defenders": 3, "n_intruders": 4, "t_max": 1.5}
+FULL_VIEW = {"field_of_view": 2 * np.pi}
+
+
+def _play_through(e: PerimeterDefenseEnv, actions_of) -> tuple[float, int]:
+    """Run an episode; return the reward one agent summed and the number of steps."""
+    total, steps = 0.0, 0
+    while e.agents:
+        _, rewards, _, _, _ = e.step(actions_of(e))
+        total += next(iter(rewards.values()))
+        steps += 1
+    return total, steps
+
+
+@pytest.mark.parametrize("action_type", ["discrete", "continuous"])
+def test_parallel_api(action_type):
+    parallel_api_test(parallel_env(**SMALL, action_type=action_type), num_cycles=200)
+
+
+@pytest.mark.parametrize("action_type", ["discrete", "continuous"])
+def test_parallel_api_until_the_game_resolves(action_type):
+    # intruders near the dome: captures and intrusions happen, agents leave mid-episode
+    e = parallel_env(n_defenders=4, scenario="annulus", action_type=action_type)
+    parallel_api_test(e, num_cycles=1000)
+
+
+@pytest.mark.parametrize("action_type", ["discrete", "continuous"])
+def test_parallel_seed(action_type):
+    parallel_seed_test(lambda: parallel_env(**SMALL, action_type=action_type), num_cycles=100)
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")
+def test_aec_api():
+    api_test(env(**SMALL), num_cycles=100)
+
+
+def test_metadata_and_names():
+    e = parallel_env(n_defenders=2)
+    assert e.metadata["name"] == "perimeter_defense_v0"
+    assert e.metadata["render_modes"] == ["rgb_array", "human"]
+    assert e.possible_agents == ["defender_0", "defender_1"]
+    assert raw_env is PerimeterDefenseEnv
+
+
+@pytest.mark.parametrize("action_type", ["discrete", "continuous"])
+def test_spaces_are_cached_and_contain_observations(action_type):
+    e = parallel_env(**SMALL, action_type=action_type)
+    obs, _ = e.reset(seed=1)
+    for agent in e.possible_agents:
+        assert e.observation_space(agent) is e.observation_space(agent)
+        assert e.action_space(agent) is e.action_space(agent)
+    for _ in range(30):
+        for agent, o in obs.items():
+            assert e.observation_space(agent).contains(o), agent
+        actions = {a: e.action_space(a).sample() for a in e.agents}
+        obs, *_ = e.step(actions)
+    assert e.state_space.contains(e.state())
+    assert ("action_mask" in e.observation_space("defender_0").spaces) == (
+        action_type == "discrete")
+
+
+def test_action_mask_marks_filled_slots_and_hold():
+    e = parallel_env(n_defenders=5, n_intruders=12, n_intruder_features=8)
+    obs, _ = e.reset(seed=2)
+    for o in obs.values():
+        assert o["action_mask"].shape == (9,)
+        assert o["action_mask"][-1] == 1
+        np.testing.assert_array_equal(o["action_mask"][:-1], o["intruder_mask"])
+
+
+def test_reset_seeds_the_scenario_and_later_resets():
+    e = parallel_env(n_defenders=4)
+    e.reset(seed=7)
+    np.testing.assert_array_equal(e.game.defenders, sample_scenario(4, seed=7).defenders)
+    first = [e.reset()[0] for _ in range(3)]
+    e.reset(seed=7)
+    again = [e.reset()[0] for _ in range(3)]
+    for a, b in zip(first, again):
+        for agent in a:
+            for key in a[agent]:
+                np.testing.assert_array_equal(a[agent][key], b[agent][key])
+
+
+def test_environment_leaves_global_rng_alone():
+    state = np.random.get_state()[1].copy()
+    e = parallel_env(**SMALL)
+    e.reset(seed=3)
+    e.reset()
+    for _ in range(5):
+        e.step(e.expert_actions())
+    np.testing.assert_array_equal(np.random.get_state()[1], state)
+
+
+@pytest.mark.parametrize("n, seed", [(3, 0), (6, 4), (10, 2)])
+def test_expert_oracle_reproduces_play_with_full_view(n, seed):
+    # With a full field of view and a slot per intruder, every expert target is a candidate,
+    # so the oracle's actions are the expert's targets and the game is the same step for step.
+    e = parallel_env(n_defenders=n, n_intruder_features=n, **FULL_VIEW)
+    e.reset(seed=seed)
+    total, _ = _play_through(e, lambda e: e.expert_actions())
+    got = e.result()
+    ref = play(sample_scenario(n, seed=seed), make_policy("expert"))
+    np.testing.assert_array_equal(got.outcome, ref.outcome)
+    np.testing.assert_array_equal(got.steps, ref.steps)
+    np.testing.assert_allclose(got.defenders, ref.defenders)
+    assert total == got.captures[0] - got.intrusions[0]
+
+
+def test_expert_oracle_with_replanning_interval():
+    e = parallel_env(n_defenders=5, n_intruder_features=5, replan_every=4, **FULL_VIEW)
+    e.reset(seed=1)
+    _play_through(e, lambda e: e.expert_actions())
+    ref = play(sample_scenario(5, seed=1), make_policy("expert"), GameConfig(replan_every=4))
+    np.testing.assert_array_equal(e.result().outcome, ref.outcome)
+
+
+def test_expert_oracle_under_paper_perception_holds_on_unseen_targets():
+    # The expert is centralised; with the paper's outward field of view a defender near the
+    # base circle often does not sense its expert target, and the oracle can only hold. The
+    # captures then fall short of the full-information expert's, but not by much.
+    caught, reference = 0, 0
+    for seed in range(3):
+        e = parallel_env(n_defenders=6)
+        e.reset(seed=seed)
+        while e.agents:
+            targets, actions = e.expert_targets(), e.expert_actions()
+            candidates = e.game.observation().candidates[0]
+            for agent, action in actions.items():
+                i = int(agent.split("_")[1])
+                if action == e.hold_action:
+                    assert targets[agent] < 0 or targets[agent] not in candidates[i]
+                else:
+                    assert candidates[i, action] == targets[agent]
+            e.step(actions)
+        caught += int(e.result().captures[0])
+        reference += int(play(sample_scenario(6, seed=seed), make_policy("expert")).captures[0])
+    assert caught >= reference - 3
+    assert caught > 0
+
+
+def test_continuous_expert_headings_capture_like_the_expert():
+    for seed in range(2):
+        e = parallel_env(n_defenders=6, action_type="continuous")
+        e.reset(seed=seed)
+        _play_through(e, lambda e: e.expert_actions())
+        ref = play(sample_scenario(6, seed=seed), make_policy("expert"),
+                   GameConfig(intruder_strategy="threat"))
+        assert abs(int(e.result().captures[0]) - int(ref.captures[0])) <= 1
+
+
+def test_rewards_sum_to_captures_minus_intrusions():
+    e = parallel_env(n_defenders=5, scenario="annulus", capture_reward=2.0, intrusion_penalty=0.5)
+    e.reset(seed=5)
+    total, _ = _play_through(e, lambda e: {a: e.action_space(a).sample() for a in e.agents})
+    r = e.result()
+    assert total == pytest.approx(2.0 * r.captures[0] - 0.5 * r.intrusions[0])
+    assert r.captures[0] + r.intrusions[0] + r.unresolved[0] == 5
+
+
+def test_captured_defenders_terminate_once_and_leave():
+    e = parallel_env(n_defenders=6)
+    e.reset(seed=0)
+    gone: set[str] = set()
+    while e.agents:
+        _, rewards, terminations, truncations, _ = e.step(e.expert_actions())
+        assert not gone & set(rewards)
+        for agent, done in terminations.items():
+            captured = not e.game.defender_alive[0, int(agent.split("_")[1])]
+            assert done == (captured or not e.game.intruder_alive.any())
+            if done or truncations[agent]:
+                gone.add(agent)
+                assert agent not in e.agents
+    assert e.result().captures[0] > 0
+
+
+def test_horizon_truncates():
+    e = parallel_env(n_defenders=2, n_intruders=2, t_max=0.05)
+    e.reset(seed=0)
+    steps = 0
+    while e.agents:
+        _, _, terminations, truncations, _ = e.step({})
+        steps += 1
+    assert steps == 5
+    assert all(truncations.values()) and not any(terminations.values())
+
+
+def test_max_cycles_truncates():
+    e = parallel_env(**SMALL, max_cycles=3)
+    e.reset(seed=0)
+    _, steps = _play_through(e, lambda e: {})
+    assert steps == 3
+
+
+def test_empty_slot_and_missing_actions_hold():
+    e = parallel_env(n_defenders=2, n_intruders=1)
+    e.reset(seed=0)
+    before = e.game.defenders.copy()
+    e.step({"defender_0": 5})  # slot 5 is empty: only one intruder exists
+    np.testing.assert_array_equal(e.game.defenders, before)
+
+
+def test_bad_actions_and_agents_raise():
+    e = parallel_env(**SMALL)
+    with pytest.raises(PerimeterDefenseError, match="reset"):
+        e.step({})
+    e.reset(seed=0)
+    with pytest.raises(PerimeterDefenseError, match="unknown agent"):
+        e.step({"attacker_0": 0})
+    with pytest.raises(PerimeterDefenseError, match="lie in"):
+        e.step({"defender_0": 99})
+    with pytest.raises(PerimeterDefenseError, match="integer"):
+        e.step({"defender_0": 0.5})
+    with pytest.raises(PerimeterDefenseError, match="unknown agent"):
+        e.action_space("defender_9")
+    c = parallel_env(**SMALL, action_type="continuous")
+    c.reset(seed=0)
+    with pytest.raises(PerimeterDefenseError, match="finite"):
+        c.step({"defender_0": np.array([np.nan])})
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"n_defender": 3}, "unknown option"),
+        ({"speed": 2.0}, "unknown option"),
+        ({"n_defenders": -1}, "non-negative"),
+        ({"n_defenders": 2.5}, "non-negative"),
+        ({"action_type": "joystick"}, "action_type"),
+        ({"render_mode": "ansi"}, "render_mode"),
+        ({"scenario": "ring"}, "unknown scenario"),
+        ({"dt": 1.0}, "too large"),
+        ({"intruder_strategy": "sneaky"}, "strategy"),
+        ({"hops": -1}, "hops"),
+        ({"capture_reward": float("nan")}, "finite"),
+        ({"radius": 0.0}, "radius"),
+    ],
+)
+def test_constructor_rejects_bad_options(kwargs, match):
+    with pytest.raises(PerimeterDefenseError, match=match):
+        parallel_env(**kwargs)
+
+
+def test_configuration_fields_reach_the_game():
+    e = parallel_env(n_defenders=2, n_intruders=5, scenario="annulus", annulus_outer=1.5,
+                     intruder_speed=0.5, hops=1, n_intruder_features=4, radius=2.0)
+    e.reset(seed=0)
+    assert e.game.config.intruder_speed == 0.5
+    assert e.game.perception_config.hops == 1
+    assert e.game.radius == 2.0
+    r = np.hypot(*e.game.intruders[0].T)
+    assert (r < 3.0 + 1e-9).all()
+    assert e.observation_space("defender_0")["intruders"].shape == (4, 3)
+
+
+def test_reset_from_a_given_scenario():
+    scenario = sample_scenario(3, 2, seed=11)
+    e = parallel_env(n_defenders=3, n_intruders=2)
+    e.reset(seed=0, options={"scenario": scenario})
+    np.testing.assert_array_equal(e.game.intruders, scenario.intruders)
+    with pytest.raises(PerimeterDefenseError, match="built for"):
+        e.reset(options={"scenario": sample_scenario(2, seed=0)})
+
+
+@pytest.mark.parametrize("n, m", [(0, 3), (3, 0), (0, 0), (1, 1)])
+def test_empty_and_single_teams(n, m):
+    e = parallel_env(n_defenders=n, n_intruders=m, t_max=0.5)
+    obs, infos = e.reset(seed=0)
+    assert set(obs) == set(infos) == set(e.possible_agents)
+    _, steps = _play_through(e, lambda e: e.expert_actions())
+    r = e.result()
+    assert r.captures[0] + r.intrusions[0] + r.unresolved[0] == m
+    assert steps <= 50
+
+
+def test_rgb_array_render():
+    e = parallel_env(**SMALL, render_mode="rgb_array")
+    e.reset(seed=0)
+    e.step(e.expert_actions())
+    frame = e.render()
+    assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
+    assert frame.shape[0] >= 100 and frame.shape[1] >= 100
+    assert frame.std() > 0  # something was drawn
+
+
+def test_human_render_without_display_falls_back(monkeypatch):
+    import matplotlib
+
+    monkeypatch.setattr(matplotlib, "get_backend", lambda: "agg")
+    e = parallel_env(**SMALL, render_mode="human")
+    with pytest.warns(UserWarning, match="display"):
+        e.reset(seed=0)
+    e.step({})
+    e.close()

@@ -1,0 +1,64 @@
+"""The expert's maximum matching against brute force over every matching."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from perimeter_defense import PerimeterDefenseError, expert_assignment
+from perimeter_defense.expert import brute_force_assignment, matching_score
+
+
+@pytest.mark.parametrize("n, m", [(1, 1), (3, 3), (5, 5), (7, 7), (4, 7), (7, 4), (6, 2), (2, 6)])
+def test_expert_matches_brute_force(rng, n, m):
+    for _ in range(20 if max(n, m) < 7 else 5):
+        payoffs = rng.normal(0.0, 1.0, size=(n, m))
+        fast = expert_assignment(payoffs)
+        slow = brute_force_assignment(payoffs)
+        count, value = matching_score(payoffs, fast)
+        ref_count, ref_value = matching_score(payoffs, slow)
+        assert count == ref_count
+        assert value == pytest.approx(ref_value, abs=1e-9)
+
+
+def test_expert_respects_the_mask(rng):
+    for _ in range(20):
+        payoffs = rng.normal(size=(6, 6))
+        mask = rng.random((6, 6)) < 0.5
+        fast = expert_assignment(payoffs, mask)
+        slow = brute_force_assignment(payoffs, mask)
+        assert matching_score(payoffs, fast) == pytest.approx(matching_score(payoffs, slow))
+        chosen = fast >= 0
+        assert mask[np.flatnonzero(chosen), fast[chosen]].all()
+
+
+def test_assignment_is_one_to_one_and_only_negative(rng):
+    payoffs = rng.normal(size=(50, 40))
+    targets = expert_assignment(payoffs)
+    chosen = targets[targets >= 0]
+    assert len(set(chosen.tolist())) == len(chosen)
+    assert (payoffs[np.flatnonzero(targets >= 0), chosen] < 0).all()
+
+
+def test_more_pairs_beat_a_smaller_sum():
+    # one pair with payoff -10 versus two pairs with -1 each: the expert takes two pairs
+    payoffs = np.array([[-10.0, -1.0], [-1.0, 5.0]])
+    targets = expert_assignment(payoffs)
+    assert targets.tolist() == [1, 0]
+
+
+def test_infinite_payoffs_are_never_assigned():
+    payoffs = np.array([[np.inf, -1.0], [-2.0, np.inf]])
+    assert expert_assignment(payoffs).tolist() == [1, 0]
+
+
+def test_empty_teams():
+    assert expert_assignment(np.zeros((0, 3))).shape == (0,)
+    assert expert_assignment(np.zeros((3, 0))).tolist() == [-1, -1, -1]
+
+
+def test_bad_shapes_are_rejected():
+    with pytest.raises(PerimeterDefenseError, match="shape"):
+        expert_assignment(np.zeros(3))
+    with pytest.raises(PerimeterDefenseError, match="mask shape"):
+        expert_assignment(np.zeros((2, 2)), np.zeros((3, 2), dtype=bool))
