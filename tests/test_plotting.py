@@ -25,9 +25,15 @@ def result():
 
 def _snapshot(time, defenders, intruders, d_alive, a_alive) -> Snapshot:
     m = len(a_alive)
-    return Snapshot(time, np.asarray(defenders, float), np.asarray(intruders, float),
-                    np.asarray(d_alive, bool), np.asarray(a_alive, bool), np.full(m, np.nan),
-                    np.full(len(d_alive), -1))
+    return Snapshot(
+        time,
+        np.asarray(defenders, float),
+        np.asarray(intruders, float),
+        np.asarray(d_alive, bool),
+        np.asarray(a_alive, bool),
+        np.full(m, np.nan),
+        np.full(len(d_alive), -1),
+    )
 
 
 def _no_temp_files(folder) -> bool:
@@ -36,10 +42,14 @@ def _no_temp_files(folder) -> bool:
 
 def test_top_view_returns_figure_at_every_stage(result):
     events = plotting.events_from_result(result)
-    for snapshot in (result.history[0], result.history[len(result.history) // 2],
-                     result.history[-1]):
-        fig = plotting.plot_top_view(snapshot, result.radius, title="toy", events=events,
-                                     history=result.history)
+    for snapshot in (
+        result.history[0],
+        result.history[len(result.history) // 2],
+        result.history[-1],
+    ):
+        fig = plotting.plot_top_view(
+            snapshot, result.radius, title="toy", events=events, history=result.history
+        )
         assert isinstance(fig, Figure)
         fig.canvas.draw()
 
@@ -63,8 +73,9 @@ def test_top_view_into_given_axes(result):
 
 
 def test_3d_view_returns_figure(result):
-    fig = plotting.plot_3d_view(result.history[1], result.radius, title="toy",
-                                events=plotting.events_from_result(result))
+    fig = plotting.plot_3d_view(
+        result.history[1], result.radius, title="toy", events=plotting.events_from_result(result)
+    )
     assert isinstance(fig, Figure)
     fig.canvas.draw()
 
@@ -78,8 +89,9 @@ def test_no_pyplot_figures_are_left_open(result):
 
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_events_from_history_match_the_game_outcome(seed):
-    res = play(sample_scenario(5, seed=seed), RandomPolicy(), seed=seed, record=True,
-               record_every=3)
+    res = play(
+        sample_scenario(5, seed=seed), RandomPolicy(), seed=seed, record=True, record_every=3
+    )
     exact = {(e.intruder, e.kind, e.defender) for e in plotting.events_from_result(res)}
     rebuilt = {(e.intruder, e.kind, e.defender) for e in plotting.events_from_history(res.history)}
     assert rebuilt == exact
@@ -90,8 +102,9 @@ def test_events_from_hand_made_history():
     # step 1: defender 0 and intruder 1 vanish together (capture), intruder 0 alone (intrusion)
     d = [[0.0, 0.0], [2.0, 0.5]]
     before = _snapshot(0.0, d, [[1.2, 0.0], [0.0, 1.01]], [True, True], [True, True])
-    after = _snapshot(0.1, [[1.57, 0.0], [2.0, 0.5]], [[1.0, 0.0], [0.0, 1.0]], [False, True],
-                      [False, False])
+    after = _snapshot(
+        0.1, [[1.57, 0.0], [2.0, 0.5]], [[1.0, 0.0], [0.0, 1.0]], [False, True], [False, False]
+    )
     events = sorted(plotting.events_from_history([before, after]), key=lambda e: e.intruder)
     assert [(e.kind, e.defender) for e in events] == [("intrusion", -1), ("capture", 0)]
     assert events[1].time == pytest.approx(0.1) and events[1].y == pytest.approx(1.0)
@@ -140,8 +153,24 @@ def test_expert_game_pictures_show_its_captures(tmp_path):
 
 def test_cli_simulate_writes_all_pictures(tmp_path, capsys):
     top, view3d, gif = tmp_path / "top.png", tmp_path / "dome.png", tmp_path / "game.gif"
-    code = main(["simulate", "--team-size", "3", "--seed", "2", "--no-progress",
-                 "--render", str(top), "--render-3d", str(view3d), "--animate", str(gif)])
+    code = main(
+        [
+            "simulate",
+            "--team-size",
+            "3",
+            "--seed",
+            "2",
+            "--scenario-family",
+            "annulus",  # intruders start near the dome: a short game, few frames
+            "--no-progress",
+            "--render",
+            str(top),
+            "--render-3d",
+            str(view3d),
+            "--animate",
+            str(gif),
+        ]
+    )
     assert code == 0
     assert "captures" in capsys.readouterr().out
     for path, fmt in ((top, "PNG"), (view3d, "PNG"), (gif, "GIF")):

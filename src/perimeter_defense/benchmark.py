@@ -20,12 +20,15 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import datetime, timezone
+from functools import partial
+from typing import TypeVar
 
 import numpy as np
 
 from .errors import PerimeterDefenseError
 
 Figures = dict[str, float]
+T = TypeVar("T")
 
 
 @dataclass(frozen=True)
@@ -65,21 +68,28 @@ class Section:
 # timing helpers
 
 
-def _best_time(fn: Callable[[], object], repeat: int) -> float:
-    """Smallest wall-clock time of ``repeat`` calls of ``fn`` (s): the least disturbed run."""
+def _timed(fn: Callable[[], T], repeat: int = 1) -> tuple[float, T]:
+    """Smallest wall-clock time of ``repeat`` calls of ``fn`` (s), the least disturbed run,
+    and the value of the last call."""
     best = float("inf")
     for _ in range(max(1, repeat)):
         start = time.perf_counter()
-        fn()
+        value = fn()
         best = min(best, time.perf_counter() - start)
-    return best
+    return best, value
+
+
+def _best_time(fn: Callable[[], object], repeat: int) -> float:
+    """Smallest wall-clock time of ``repeat`` calls of ``fn`` (s)."""
+    return _timed(fn, repeat)[0]
 
 
 def _random_pairs(count: int, rng: np.random.Generator, radius: float = 1.0):
     """``count`` random defender-intruder pairs: defenders uniform on the dome, intruders at
     distances uniform in ``(R, 5 sqrt(2) R)``, the paper's arena corner to corner."""
-    defenders = np.stack([rng.uniform(-np.pi, np.pi, count),
-                          np.arcsin(rng.uniform(0.0, 1.0, count))], axis=-1)
+    defenders = np.stack(
+        [rng.uniform(-np.pi, np.pi, count), np.arcsin(rng.uniform(0.0, 1.0, count))], axis=-1
+    )
     r = radius * rng.uniform(1.0 + 1e-9, 5.0 * np.sqrt(2.0), count)
     a = rng.uniform(-np.pi, np.pi, count)
     return defenders, np.stack([r * np.cos(a), r * np.sin(a)], axis=-1)
@@ -98,8 +108,9 @@ def solver_section(quick: bool) -> Figures:
     baseline_count = 50 if quick else 300
     defenders, intruders = _random_pairs(count, rng)
     solve_pairs(defenders[:8], intruders[:8], 1.0, validate=False)  # compile or load the kernel
-    fast = _best_time(lambda: solve_pairs(defenders, intruders, 1.0, validate=False),
-                      1 if quick else 3)
+    fast = _best_time(
+        lambda: solve_pairs(defenders, intruders, 1.0, validate=False), 1 if quick else 3
+    )
     fast_validated = _best_time(lambda: solve_pairs(defenders, intruders, 1.0), 1)
     _, payoff = solve_pairs(defenders[:baseline_count], intruders[:baseline_count], 1.0)
     reference = np.empty(baseline_count)
@@ -137,25 +148,26 @@ def expert_section(quick: bool) -> Figures:
     expert_assignment(payoff_matrix(warm.defenders[0], warm.intruders[0], warm.radius))
     for n in (10, 100, 1000):
         s = sample_scenario(n, seed=n)
-        d, a = s.defenders[0], s.intruders[0]
         repeat = 1 if (quick or n == 1000) else 5
-        payoff_s = _best_time(lambda d=d, a=a, r=s.radius: payoff_matrix(d, a, r), repeat)
-        p = payoff_matrix(d, a, s.radius)
-        match_s = _best_time(lambda p=p: expert_assignment(p), repeat)
+        payoff_s, p = _timed(
+            partial(payoff_matrix, s.defenders[0], s.intruders[0], s.radius), repeat
+        )
+        match_s, _ = _timed(partial(expert_assignment, p), repeat)
         figures[f"n{n}_payoff_s"] = payoff_s
         figures[f"n{n}_matching_s"] = match_s
         figures[f"n{n}_total_s"] = payoff_s + match_s
     for n in (4, 5, 6) if quick else (6, 7, 8):
         s = sample_scenario(n, seed=n)
         p = payoff_matrix(s.defenders[0], s.intruders[0], s.radius)
-        fast = _best_time(lambda p=p: expert_assignment(p), 20)
-        slow = _best_time(lambda p=p: brute_force_assignment(p), 1 if n >= 8 else 3)
-        same = matching_score(p, expert_assignment(p))
-        ref = matching_score(p, brute_force_assignment(p))
+        fast, targets = _timed(partial(expert_assignment, p), 20)
+        slow, reference = _timed(partial(brute_force_assignment, p), 1 if n >= 8 else 3)
+        same = matching_score(p, targets)
+        ref = matching_score(p, reference)
         figures[f"n{n}_brute_force_s"] = slow
         figures[f"n{n}_speedup_vs_brute_force"] = slow / fast
         figures[f"n{n}_agrees_with_brute_force"] = float(
-            same[0] == ref[0] and abs(same[1] - ref[1]) <= 1e-9 * max(1.0, abs(ref[1])))
+            same[0] == ref[0] and abs(same[1] - ref[1]) <= 1e-9 * max(1.0, abs(ref[1]))
+        )
     return figures
 
 
@@ -192,15 +204,21 @@ def game_section(quick: bool) -> Figures:
 
 #: Benchmark sections, run in this order. Append to add a measurement (see the module doc).
 SECTIONS: list[Section] = [
-    Section("solver", "one-on-one solver, single-threaded, vs per-pair scipy.optimize",
-            solver_section, (
-                Target("pairs_per_s", 1e6, True, "solver throughput", "pairs/s"),
-                Target("speedup_vs_scipy", 100.0, True, "solver vs per-pair scipy", "x"),
-            )),
-    Section("expert", "expert: payoff matrix + maximum matching; brute force at small n",
-            expert_section, (
-                Target("n1000_total_s", 1.0, False, "expert at n = 1000", "s"),
-            )),
+    Section(
+        "solver",
+        "one-on-one solver, single-threaded, vs per-pair scipy.optimize",
+        solver_section,
+        (
+            Target("pairs_per_s", 1e6, True, "solver throughput", "pairs/s"),
+            Target("speedup_vs_scipy", 100.0, True, "solver vs per-pair scipy", "x"),
+        ),
+    ),
+    Section(
+        "expert",
+        "expert: payoff matrix + maximum matching; brute force at small n",
+        expert_section,
+        (Target("n1000_total_s", 1.0, False, "expert at n = 1000", "s"),),
+    ),
     Section("game", "batched game loop, steps per second", game_section),
 ]
 
@@ -252,7 +270,8 @@ def run_benchmarks(quick: bool = False, sections: list[str] | None = None) -> di
         if unknown:
             raise PerimeterDefenseError(
                 f"unknown benchmark section {unknown[0]!r}; choose from "
-                f"{', '.join(s.name for s in SECTIONS)}")
+                f"{', '.join(s.name for s in SECTIONS)}"
+            )
     report: dict = {
         "quick": quick,
         "started": datetime.now(timezone.utc).isoformat(timespec="seconds"),
@@ -268,11 +287,18 @@ def run_benchmarks(quick: bool = False, sections: list[str] | None = None) -> di
         report["sections"][section.name] = figures
         for target in section.targets:
             value = figures[target.figure]
-            report["targets"].append({
-                "section": section.name, "figure": target.figure, "label": target.label,
-                "value": value, "threshold": target.threshold, "at_least": target.at_least,
-                "unit": target.unit, "passed": target.passed(value),
-            })
+            report["targets"].append(
+                {
+                    "section": section.name,
+                    "figure": target.figure,
+                    "label": target.label,
+                    "value": value,
+                    "threshold": target.threshold,
+                    "at_least": target.at_least,
+                    "unit": target.unit,
+                    "passed": target.passed(value),
+                }
+            )
     return report
 
 
@@ -289,14 +315,18 @@ def _number(value: float) -> str:
 def format_report(report: dict) -> str:
     """The report as readable text: each section's figures, then the targets with pass/fail."""
     machine = report.get("machine", {})
-    lines = [f"benchmark{' (quick)' if report.get('quick') else ''}, {report.get('started', '')}, "
-             f"{machine.get('cpu_count', '?')} CPUs, load {machine.get('load_average_1min', '?')}"]
+    lines = [
+        f"benchmark{' (quick)' if report.get('quick') else ''}, {report.get('started', '')}, "
+        f"{machine.get('cpu_count', '?')} CPUs, load {machine.get('load_average_1min', '?')}"
+    ]
     descriptions = {s.name: s.description for s in SECTIONS}
     for name, figures in report["sections"].items():
         seconds = report.get("seconds", {}).get(name)
         lines.append("")
-        lines.append(f"[{name}] {descriptions.get(name, '')}"
-                     + (f" ({seconds:.1f} s)" if seconds is not None else ""))
+        lines.append(
+            f"[{name}] {descriptions.get(name, '')}"
+            + (f" ({seconds:.1f} s)" if seconds is not None else "")
+        )
         width = max((len(k) for k in figures), default=0)
         lines.extend(f"  {key:<{width}}  {_number(value)}" for key, value in figures.items())
     if report["targets"]:
@@ -305,9 +335,11 @@ def format_report(report: dict) -> str:
         for t in report["targets"]:
             sign = ">=" if t["at_least"] else "<"
             unit = f" {t['unit']}" if t["unit"] else ""
-            lines.append(f"  {'PASS' if t['passed'] else 'FAIL'}  {t['label']}: "
-                         f"{_number(t['value'])}{unit} (target {sign} {_number(t['threshold'])}"
-                         f"{unit})")
+            lines.append(
+                f"  {'PASS' if t['passed'] else 'FAIL'}  {t['label']}: "
+                f"{_number(t['value'])}{unit} (target {sign} {_number(t['threshold'])}"
+                f"{unit})"
+            )
     return "\n".join(lines)
 
 

@@ -373,7 +373,7 @@ def _add_reproduce(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--trials", type=_positive_int, default=None,
                    help="seeded games per policy and size (default: 10)")
     p.add_argument("--sizes", type=_size_list, default=None, metavar="N1,N2,...",
-                   help="team sizes of the main sweep (default: the paper's)")
+                   help="team sizes; every sweep stays within them (default: the paper's)")
     p.add_argument("--seed", type=_non_negative_int, default=0,
                    help="trial t uses seed + t (default: 0)")
     p.add_argument("--workers", type=_positive_int, default=None,
@@ -382,11 +382,10 @@ def _add_reproduce(sub: argparse._SubParsersAction) -> None:
 
 
 def _run_reproduce(args: argparse.Namespace) -> int:
-    from .report import ReproduceConfig, reproduce
+    from .report import reproduce, sized_config
 
-    config = ReproduceConfig(mode="full" if args.full else "quick", seed=args.seed,
-                             **({"trials": args.trials} if args.trials else {}),
-                             **({"sizes": args.sizes} if args.sizes else {}))
+    config = sized_config("full" if args.full else "quick", sizes=args.sizes,
+                          trials=args.trials, seed=args.seed)
     path = reproduce(config, args.out, workers=args.workers, progress=not args.no_progress)
     print(f"report written to {path}")
     return 0

@@ -32,12 +32,13 @@ from .features import (
     NO_TARGET,
     NOT_A_CANDIDATE,
     candidate_payoffs,
+    expert_slots,
     intruder_block,
 )
 from .game import Game, GameConfig
 from .geometry import payoff_matrix
 from .io import atomic_path, atomic_write_text
-from .perception import PerceptionConfig, observe
+from .perception import PerceptionConfig, observe, perceived
 from .scenarios import SCENARIOS, ScenarioConfig, sample_scenario
 
 MANIFEST = "manifest.json"
@@ -80,6 +81,9 @@ class DatagenConfig:
     """Rollouts: keep one state every this many steps of each game."""
     replan_every: int = 5
     """Rollouts: the policy re-plans every this many steps (and at every event)."""
+    expert_sees: str = "candidates"
+    """Pairs the labelling expert may match: `candidates` (each defender's perceived intruders,
+    as the seed's section 3.4 builds its bipartite graph) or `all` (full information)."""
 
     def __post_init__(self) -> None:
         for name in ("samples", "team_size", "shard_size", "record_every", "replan_every",
@@ -92,6 +96,10 @@ class DatagenConfig:
         if self.scenario not in SCENARIOS:
             raise PerimeterDefenseError(
                 f"unknown scenario {self.scenario!r}; choose one of {', '.join(SCENARIOS)}"
+            )
+        if self.expert_sees not in ("candidates", "all"):
+            raise PerimeterDefenseError(
+                f"expert_sees must be candidates or all; got {self.expert_sees!r}"
             )
         if self.rollout_policy is None and self.round != 0:
             raise PerimeterDefenseError("round applies to rollout parts only (give a rollout policy)")
@@ -139,9 +147,9 @@ def label_states(
                   config.perception())
     p = payoff_matrix(defenders, intruders, radius, config.speed_ratio)
     p = np.where(defender_alive[:, :, None] & intruder_alive[:, None, :], p, np.inf)
-    targets = np.stack([expert_assignment(p[k]) for k in range(p.shape[0])]) \
+    allowed = perceived(obs) if config.expert_sees == "candidates" else np.isfinite(p)
+    targets = np.stack([expert_assignment(p[k], allowed[k]) for k in range(p.shape[0])]) \
         if p.shape[0] else np.zeros(defenders.shape[:2], dtype=np.int64)
-    from .features import expert_slots
 
     label, status = expert_slots(obs, targets, defender_alive)
     return {

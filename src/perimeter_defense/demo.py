@@ -86,16 +86,29 @@ def run_demo(
         results[name] = {}
         for n in sizes:
             scenario = sample_scenario(n, n, seed=seed, config=scenario_config)
-            result = play(scenario, policy, config, perception, seed=seed, record=True,
-                          record_every=record_every)
+            result = play(
+                scenario,
+                policy,
+                config,
+                perception,
+                seed=seed,
+                record=True,
+                record_every=record_every,
+            )
             summary = result.summary()
             del summary["games"]  # one game: the totals are its figures
             results[name][str(n)] = summary
-            title = (f"{name}: {n} vs {n}, seed {seed} — {summary['captures']} captures, "
-                     f"{summary['intrusions']} intrusions")
-            fig = plotting.plot_top_view(result.history[-1], result.radius, title=title,
-                                         events=plotting.events_from_result(result),
-                                         history=result.history)
+            title = (
+                f"{name}: {n} vs {n}, seed {seed} — {summary['captures']} captures, "
+                f"{summary['intrusions']} intrusions"
+            )
+            fig = plotting.plot_top_view(
+                result.history[-1],
+                result.radius,
+                title=title,
+                events=plotting.events_from_result(result),
+                history=result.history,
+            )
             picture = f"top_view_{name}_{n}v{n}.png"
             plotting.save_figure(fig, out / picture)
             pictures.append(picture)
@@ -107,8 +120,9 @@ def run_demo(
         "pictures": pictures,
         "game_config": asdict(config),
         "scenario_config": asdict(scenario_config),
-        "perception_config": {k: (v if v != float("inf") else "inf")
-                              for k, v in asdict(perception).items()},
+        "perception_config": {
+            k: (v if v != float("inf") else "inf") for k, v in asdict(perception).items()
+        },
     }
     atomic_write_text(out / "summary.json", json.dumps(report, indent=2) + "\n")
     echo(format_table(report))

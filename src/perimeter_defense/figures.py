@@ -8,9 +8,10 @@ mean over trials with a band of one standard deviation (population, as in
 
 from __future__ import annotations
 
+import re
 from collections import defaultdict
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -87,8 +88,9 @@ def plot_fraction_by_team_size(rows: Sequence[dict[str, Any]], title: str | None
                                ) -> Figure:
     """Fraction caught against team size per policy, small and large scales (seed Figure 5)."""
     _require(rows, "the fraction caught by team size")
-    scales = [("small scale (N <= 10)", [r for r in rows if int(r["team_size"]) <= SMALL_SCALE_MAX]),
-              ("large scale (N > 10)", [r for r in rows if int(r["team_size"]) > SMALL_SCALE_MAX])]
+    small = [r for r in rows if int(r["team_size"]) <= SMALL_SCALE_MAX]
+    large = [r for r in rows if int(r["team_size"]) > SMALL_SCALE_MAX]
+    scales = [("small scale (N <= 10)", small), ("large scale (N > 10)", large)]
     scales = [(name, part) for name, part in scales if part]
     fig = _figure((5.2 * len(scales), 4.0))
     axes = fig.subplots(1, len(scales), squeeze=False)[0]
@@ -110,8 +112,8 @@ class TopView:
     """A :class:`~perimeter_defense.game.Snapshot`."""
     radius: float
     title: str
-    events: list = None  # type: ignore[assignment]
-    history: list | None = None
+    events: list = field(default_factory=list)
+    """Capture and intrusion markers (:class:`perimeter_defense.plotting.Event`)."""
 
 
 def plot_top_views(panels: Sequence[TopView], ncols: int | None = None,
@@ -126,11 +128,21 @@ def plot_top_views(panels: Sequence[TopView], ncols: int | None = None,
     nrows = -(-len(panels) // ncols)
     fig = _figure((4.4 * ncols, 4.2 * nrows))
     axes = fig.subplots(nrows, ncols, squeeze=False).ravel()
+    handles, labels = [], []
     for ax, panel in zip(axes, panels):
         plot_top_view(panel.snapshot, panel.radius, title=panel.title, ax=ax,
-                      events=panel.events or [])
+                      events=panel.events)
+        legend = ax.get_legend()
+        if legend is not None:  # one legend for the figure, without per-game counts
+            if not handles:
+                handles = list(legend.legend_handles)
+                labels = [re.sub(r" \(\d+\)$", "", t.get_text()) for t in legend.get_texts()]
+            legend.remove()
     for ax in axes[len(panels):]:
         ax.set_visible(False)
+    if handles:
+        fig.legend(handles, labels, loc="outside lower center", ncols=min(4, len(handles)),
+                   fontsize=8)
     if title:
         fig.suptitle(title)
     return fig
@@ -146,7 +158,7 @@ def top_view_of(cell, title: str | None = None, at_end: bool = True) -> TopView:
     captures = int(result.captures[0])
     text = title or (f"{cell.policy}: {cell.team_size} vs {result.outcome.shape[1]}, "
                      f"{captures} captures")
-    return TopView(snap, result.radius, text, events_from_result(result), result.history)
+    return TopView(snap, result.radius, text, events_from_result(result))
 
 
 def plot_sample_efficiency(rows: Sequence[dict[str, Any]], title: str | None = None) -> Figure:

@@ -24,6 +24,7 @@ from .errors import PerimeterDefenseError, check_finite, check_positive, check_s
 #: Points of the coarse scan over the far half of the visible arc, radial point included.
 GRID_POINTS = 9
 _ROOT_TOL = 1e-13
+_SLOPE_TOL = 1e-12
 _ROOT_ITERS = 60
 
 
@@ -67,16 +68,14 @@ def _root_of_slope(a: float, b: float, fa: float, fb: float, cos_phi, psi, rho, 
     """Zero of the slope in ``[a, b]`` given ``fa > 0 > fb`` (Illinois regula falsi)."""
     side = 0
     c = 0.5 * (a + b)
-    slow = False
     for _ in range(_ROOT_ITERS):
-        width = b - a
         c = (a * fb - b * fa) / (fb - fa)
-        # bisect after a step that did not halve the bracket: the slope jumps at the kink
-        # theta = +-pi of a defender on the base circle, where regula falsi crawls
-        if slow or not (a < c < b):
+        if not (a < c < b):
             c = 0.5 * (a + b)
         fc = _payoff_slope(c, cos_phi, psi, rho, nu)
-        if fc == 0.0 or b - a < _ROOT_TOL:
+        # |slope| < 1e-12 puts theta within ~1e-12 / p'' of the root: the payoff is exact to
+        # rounding, since p is flat there
+        if abs(fc) < _SLOPE_TOL or b - a < _ROOT_TOL:
             break
         if fc > 0.0:
             a, fa = c, fc
@@ -88,7 +87,6 @@ def _root_of_slope(a: float, b: float, fa: float, fb: float, cos_phi, psi, rho, 
             if side == 1:
                 fa *= 0.5
             side = 1
-        slow = b - a > 0.5 * width
     return c
 
 
@@ -115,7 +113,14 @@ def _solve_relative(cos_phi: float, psi: float, rho: float, nu: float):
         if p > best_p:
             best_p = p
             best_k = k
-    return _polish(lo, step, GRID_POINTS, best_k, best_p, cos_phi, psi, rho, nu)
+    theta, p = _polish(lo, step, GRID_POINTS, best_k, best_p, cos_phi, psi, rho, nu)
+    if lo + half >= math.pi:
+        # the arc reaches the antipode: for a defender on the base circle tau_D has a kink at
+        # theta = pi (either way round), where the slope jumps and the root search crawls
+        p_pi = _payoff_at(math.pi, cos_phi, psi, rho, nu)
+        if p_pi > p:
+            return math.pi, p_pi
+    return theta, p
 
 
 @numba.njit(cache=True)
@@ -153,7 +158,9 @@ def _polish(lo, step, points, best_k, best_p, cos_phi, psi, rho, nu):
             else:
                 settled = True
         else:
-            settled = True
+            # a zero slope at the start theta = psi (the tie psi = 0) may be a minimum, or the
+            # kink of tau_D under a defender on the base circle: look closer
+            settled = best_k > 0
         p = _payoff_at(candidate, cos_phi, psi, rho, nu)
         if settled and p >= best_p:
             return candidate, p
@@ -182,6 +189,20 @@ def _solve_flat(psi_d, phi_d, psi_a, rho, nu, theta_out, payoff_out):
         theta, p = _solve_relative(math.cos(phi_d[i]), rel, rho[i], nu)
         theta_out[i] = psi_d[i] + theta
         payoff_out[i] = p
+
+
+@numba.njit(cache=True, parallel=True)
+def _solve_flat_parallel(psi_d, phi_d, psi_a, rho, nu, theta_out, payoff_out):
+    for i in numba.prange(psi_d.shape[0]):
+        rel = psi_a[i] - psi_d[i]
+        rel = math.pi - ((math.pi - rel) % (2.0 * math.pi))
+        theta, p = _solve_relative(math.cos(phi_d[i]), rel, rho[i], nu)
+        theta_out[i] = psi_d[i] + theta
+        payoff_out[i] = p
+
+
+#: Above this many pairs, ``solve_pairs`` spreads the work over all cores by default.
+PARALLEL_THRESHOLD = 200_000
 
 
 @numba.njit(cache=True)
@@ -314,6 +335,7 @@ def solve_pairs(
     radius: float,
     speed_ratio: float = 1.0,
     validate: bool = True,
+    parallel: bool | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Optimal breaching azimuth and payoff of element-wise defender-intruder pairs.
 
@@ -323,6 +345,7 @@ def solve_pairs(
         radius: dome radius ``R``.
         speed_ratio: ``nu = v_A / v_D``.
         validate: check the inputs (the game's inner loop skips this).
+        parallel: use every core; default: only above ``PARALLEL_THRESHOLD`` pairs.
 
     Shapes:
         defenders: ``(..., 2)``, intruders: ``(..., 2)``, broadcast together to ``(...)``.
@@ -350,7 +373,10 @@ def solve_pairs(
     rho = np.broadcast_to(np.hypot(intruders[..., 0], intruders[..., 1]) / radius, shape).ravel()
     theta = np.empty(psi_d.shape[0])
     payoff = np.empty(psi_d.shape[0])
-    _solve_flat(
+    if parallel is None:
+        parallel = psi_d.shape[0] > PARALLEL_THRESHOLD
+    kernel = _solve_flat_parallel if parallel else _solve_flat
+    kernel(
         np.ascontiguousarray(psi_d), np.ascontiguousarray(phi_d), np.ascontiguousarray(psi_a),
         np.ascontiguousarray(rho), float(speed_ratio), theta, payoff,
     )

@@ -12,6 +12,7 @@ import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 from matplotlib.axes import Axes
@@ -23,6 +24,9 @@ from matplotlib.lines import Line2D
 from .errors import PerimeterDefenseError
 from .game import CAPTURED, INTRUDED, GameResult, Snapshot
 from .io import atomic_path
+
+if TYPE_CHECKING:
+    from mpl_toolkits.mplot3d import Axes3D
 
 PERIMETER_COLOR = "tab:green"
 DEFENDER_COLOR = "tab:blue"
@@ -69,17 +73,25 @@ def events_from_result(result: GameResult, game: int = 0) -> list[Event]:
         raise PerimeterDefenseError(f"game {game} is not in a batch of {len(result.captures)}")
     times: dict[int, float] = {}
     if game == 0 and result.history:
-        times = {e.intruder: e.time for e in events_from_history(result.history)
-                 if e.time is not None}
+        times = {
+            e.intruder: e.time for e in events_from_history(result.history) if e.time is not None
+        }
     events = []
     for j, outcome in enumerate(result.outcome[game]):
         if outcome not in (CAPTURED, INTRUDED):
             continue
         x, y = (float(v) for v in result.intruders[game, j])
         captured = outcome == CAPTURED
-        events.append(Event("capture" if captured else "intrusion", j,
-                            int(result.captured_by[game, j]) if captured else -1, x, y,
-                            times.get(j)))
+        events.append(
+            Event(
+                "capture" if captured else "intrusion",
+                j,
+                int(result.captured_by[game, j]) if captured else -1,
+                x,
+                y,
+                times.get(j),
+            )
+        )
     return events
 
 
@@ -107,8 +119,11 @@ def events_from_history(history: Sequence[Snapshot]) -> list[Event]:
         snap = history[k]
         positions = np.asarray(snap.intruders, dtype=float)[gone_a]
         if not np.isfinite(positions).all():
-            positions = np.where(np.isfinite(positions), positions,
-                                 np.asarray(history[k - 1].intruders, dtype=float)[gone_a])
+            positions = np.where(
+                np.isfinite(positions),
+                positions,
+                np.asarray(history[k - 1].intruders, dtype=float)[gone_a],
+            )
         azimuth_a = np.arctan2(positions[:, 1], positions[:, 0])
         azimuth_d = np.asarray(snap.defenders, dtype=float)[gone_d, 0] if gone_d else np.zeros(0)
         captor = {int(j): -1 for j in gone_a}
@@ -125,8 +140,16 @@ def events_from_history(history: Sequence[Snapshot]) -> list[Event]:
                     captor[int(gone_a[a])] = int(gone_d[d])
         for a, j in enumerate(gone_a):
             d = captor[int(j)]
-            events.append(Event("capture" if d >= 0 else "intrusion", int(j), d,
-                                float(positions[a, 0]), float(positions[a, 1]), float(snap.time)))
+            events.append(
+                Event(
+                    "capture" if d >= 0 else "intrusion",
+                    int(j),
+                    d,
+                    float(positions[a, 0]),
+                    float(positions[a, 1]),
+                    float(snap.time),
+                )
+            )
     return events
 
 
@@ -144,8 +167,9 @@ def _ground_projection(defenders: np.ndarray, radius: float) -> np.ndarray:
     """``(N, 2)`` ground point below each defender."""
     defenders = np.asarray(defenders, dtype=float).reshape(-1, 2)
     horizontal = radius * np.cos(defenders[:, 1])
-    return np.stack([horizontal * np.cos(defenders[:, 0]),
-                     horizontal * np.sin(defenders[:, 0])], axis=-1)
+    return np.stack(
+        [horizontal * np.cos(defenders[:, 0]), horizontal * np.sin(defenders[:, 0])], axis=-1
+    )
 
 
 def _extent(radius: float, points: Sequence[np.ndarray]) -> float:
@@ -170,8 +194,14 @@ def _check_snapshot(snapshot: Snapshot, radius: float) -> None:
 
 def _event_points(events: Sequence[Event], kind: str, time: float) -> np.ndarray:
     """``(K, 2)`` positions of the events of ``kind`` that happened by ``time``."""
-    return np.array([[e.x, e.y] for e in events if e.kind == kind
-                     and (e.time is None or e.time <= time + 1e-9)], dtype=float).reshape(-1, 2)
+    return np.array(
+        [
+            [e.x, e.y]
+            for e in events
+            if e.kind == kind and (e.time is None or e.time <= time + 1e-9)
+        ],
+        dtype=float,
+    ).reshape(-1, 2)
 
 
 def _plural(count: int, word: str) -> str:
@@ -185,14 +215,26 @@ class _TopView:
         self.ax = ax
         self.radius = radius
         circle = np.linspace(0.0, 2 * np.pi, 361)
-        ax.plot(radius * np.cos(circle), radius * np.sin(circle), color=PERIMETER_COLOR, lw=2.0,
-                zorder=2)
+        ax.plot(
+            radius * np.cos(circle),
+            radius * np.sin(circle),
+            color=PERIMETER_COLOR,
+            lw=2.0,
+            zorder=2,
+        )
         for elevation in _CONTOUR_ELEVATIONS:
             r = radius * np.cos(np.radians(elevation))
-            ax.plot(r * np.cos(circle), r * np.sin(circle), color=PERIMETER_COLOR, lw=0.6,
-                    ls=":", alpha=0.7, zorder=1)
-        faint = {"lw": 0.7, "alpha": 0.3, "zorder": 1}
-        dashed = {"lw": 0.8, "ls": "--", "alpha": 0.55, "zorder": 3}
+            ax.plot(
+                r * np.cos(circle),
+                r * np.sin(circle),
+                color=PERIMETER_COLOR,
+                lw=0.6,
+                ls=":",
+                alpha=0.7,
+                zorder=1,
+            )
+        faint: dict[str, Any] = {"lw": 0.7, "alpha": 0.3, "zorder": 1}
+        dashed: dict[str, Any] = {"lw": 0.8, "ls": "--", "alpha": 0.55, "zorder": 3}
         self.trails_a = LineCollection([], color=INTRUDER_COLOR, **faint)
         self.trails_d = LineCollection([], color=DEFENDER_COLOR, **faint)
         self.heading_a = LineCollection([], color=INTRUDER_COLOR, **dashed)
@@ -201,35 +243,84 @@ class _TopView:
             ax.add_collection(lines, autolim=False)
         empty = np.zeros((0, 2))
         # alive agents on top: greedy defenders often idle right where a capture happened
-        self.breaching = ax.scatter(empty[:, 0], empty[:, 1], s=46, color=BREACHING_COLOR,
-                                    edgecolors="darkgoldenrod", linewidths=0.8, zorder=5)
-        self.defenders = ax.scatter(empty[:, 0], empty[:, 1], s=40, color=DEFENDER_COLOR,
-                                    edgecolors="navy", linewidths=0.8, zorder=6)
-        self.intruders = ax.scatter(empty[:, 0], empty[:, 1], s=34, color=INTRUDER_COLOR,
-                                    edgecolors="darkred", linewidths=0.8, zorder=6)
-        self.captures = ax.scatter(empty[:, 0], empty[:, 1], s=110, marker="X",
-                                   color=CAPTURE_COLOR, edgecolors="white", linewidths=0.6,
-                                   zorder=4)
-        self.intrusions = ax.scatter(empty[:, 0], empty[:, 1], s=110, marker="*",
-                                     color=INTRUSION_COLOR, edgecolors="black", linewidths=0.6,
-                                     zorder=4)
-        self.clock = ax.text(0.02, 0.98, "", transform=ax.transAxes, va="top", ha="left",
-                             fontsize=9, zorder=8, bbox={"boxstyle": "round", "facecolor": "white",
-                                                         "alpha": 0.85, "lw": 0.5})
+        self.breaching = ax.scatter(
+            empty[:, 0],
+            empty[:, 1],
+            s=46,
+            color=BREACHING_COLOR,
+            edgecolors="darkgoldenrod",
+            linewidths=0.8,
+            zorder=5,
+        )
+        self.defenders = ax.scatter(
+            empty[:, 0],
+            empty[:, 1],
+            s=40,
+            color=DEFENDER_COLOR,
+            edgecolors="navy",
+            linewidths=0.8,
+            zorder=6,
+        )
+        self.intruders = ax.scatter(
+            empty[:, 0],
+            empty[:, 1],
+            s=34,
+            color=INTRUDER_COLOR,
+            edgecolors="darkred",
+            linewidths=0.8,
+            zorder=6,
+        )
+        self.captures = ax.scatter(
+            empty[:, 0],
+            empty[:, 1],
+            s=110,
+            marker="X",
+            color=CAPTURE_COLOR,
+            edgecolors="white",
+            linewidths=0.6,
+            zorder=4,
+        )
+        self.intrusions = ax.scatter(
+            empty[:, 0],
+            empty[:, 1],
+            s=110,
+            marker="*",
+            color=INTRUSION_COLOR,
+            edgecolors="black",
+            linewidths=0.6,
+            zorder=4,
+        )
+        self.clock = ax.text(
+            0.02,
+            0.98,
+            "",
+            transform=ax.transAxes,
+            va="top",
+            ha="left",
+            fontsize=8,
+            zorder=3.5,  # under the agents and markers: in small panels it may overlap them
+            bbox={"boxstyle": "round", "facecolor": "white", "alpha": 0.6, "lw": 0.5},
+        )
         ax.set_xlim(-extent, extent)
         ax.set_ylim(-extent, extent)
         ax.set_aspect("equal")
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
         ax.grid(True, lw=0.4, alpha=0.4)
-        self.legend = ax.legend(handles=_legend_handles(0, 0), loc="upper left",
-                                bbox_to_anchor=(1.02, 1.0), fontsize=9, frameon=False,
-                                borderaxespad=0.0)
+        self.legend = ax.legend(
+            handles=_legend_handles(0, 0),
+            loc="upper left",
+            bbox_to_anchor=(1.02, 1.0),
+            fontsize=9,
+            frameon=False,
+            borderaxespad=0.0,
+        )
         if title:
             ax.set_title(title, fontsize=10)
 
-    def update(self, snapshot: Snapshot, events: Sequence[Event],
-               history: Sequence[Snapshot] | None) -> None:
+    def update(
+        self, snapshot: Snapshot, events: Sequence[Event], history: Sequence[Snapshot] | None
+    ) -> None:
         radius = self.radius
         defenders = np.asarray(snapshot.defenders, dtype=float).reshape(-1, 2)
         intruders = np.asarray(snapshot.intruders, dtype=float).reshape(-1, 2)
@@ -247,11 +338,15 @@ class _TopView:
             if len(past) > 1:
                 self.trails_a.set_segments(list(np.stack(tracks_a, axis=1)))
                 self.trails_d.set_segments(list(np.stack(tracks_d, axis=1)))
-        self.heading_a.set_segments([np.stack([intruders[j], bp[j]])
-                                     for j in np.flatnonzero(has_bp)])
+        self.heading_a.set_segments(
+            [np.stack([intruders[j], bp[j]]) for j in np.flatnonzero(has_bp)]
+        )
         targets = np.asarray(snapshot.defender_targets, dtype=int).reshape(-1)
-        matched = [i for i in np.flatnonzero(d_alive & (targets >= 0))
-                   if targets[i] < len(has_bp) and has_bp[targets[i]]]
+        matched = [
+            i
+            for i in np.flatnonzero(d_alive & (targets >= 0))
+            if targets[i] < len(has_bp) and has_bp[targets[i]]
+        ]
         self.heading_d.set_segments([np.stack([ground_d[i], bp[targets[i]]]) for i in matched])
 
         self.breaching.set_offsets(bp[has_bp])
@@ -266,19 +361,25 @@ class _TopView:
         texts = self.legend.get_texts()
         texts[4].set_text(f"Capture ({len(captures)})")
         texts[5].set_text(f"Intrusion ({len(intrusions)})")
-        self.clock.set_text(f"t = {snapshot.time:.2f} s\n"
-                            f"{_plural(int(d_alive.sum()), 'defender')}, "
-                            f"{_plural(int(a_alive.sum()), 'intruder')} alive")
+        self.clock.set_text(
+            f"t = {snapshot.time:.2f} s\n"
+            f"{_plural(int(d_alive.sum()), 'defender')}, "
+            f"{_plural(int(a_alive.sum()), 'intruder')} alive"
+        )
 
 
-def _top_view_extent(snapshot: Snapshot, radius: float, events: Sequence[Event],
-                     history: Sequence[Snapshot] | None) -> float:
+def _top_view_extent(
+    snapshot: Snapshot, radius: float, events: Sequence[Event], history: Sequence[Snapshot] | None
+) -> float:
     intruders = np.asarray(snapshot.intruders, dtype=float).reshape(-1, 2)
-    points = [intruders[np.asarray(snapshot.intruder_alive, dtype=bool)],
-              np.array([[e.x, e.y] for e in events]).reshape(-1, 2)]
+    points = [
+        intruders[np.asarray(snapshot.intruder_alive, dtype=bool)],
+        np.array([[e.x, e.y] for e in events]).reshape(-1, 2),
+    ]
     if history:
-        points += [np.asarray(s.intruders, dtype=float) for s in history
-                   if s.time <= snapshot.time + 1e-9]
+        points += [
+            np.asarray(s.intruders, dtype=float) for s in history if s.time <= snapshot.time + 1e-9
+        ]
     return _extent(radius, points)
 
 
@@ -336,16 +437,24 @@ def _legend_handles(n_captures: int, n_intrusions: int) -> list[Line2D]:
     return [
         Line2D([], [], color=PERIMETER_COLOR, lw=2.0, label="Perimeter"),
         mark("Defender", marker="o", color=DEFENDER_COLOR, markeredgecolor="navy", markersize=8),
-        mark("Intruder", marker="o", color=INTRUDER_COLOR, markeredgecolor="darkred",
-             markersize=6),
-        mark("Breaching point", marker="o", color=BREACHING_COLOR,
-             markeredgecolor="darkgoldenrod", markersize=7),
+        mark("Intruder", marker="o", color=INTRUDER_COLOR, markeredgecolor="darkred", markersize=6),
+        mark(
+            "Breaching point",
+            marker="o",
+            color=BREACHING_COLOR,
+            markeredgecolor="darkgoldenrod",
+            markersize=7,
+        ),
         mark(f"Capture ({n_captures})", marker="X", color=CAPTURE_COLOR, markersize=8),
-        mark(f"Intrusion ({n_intrusions})", marker="*", color=INTRUSION_COLOR,
-             markeredgecolor="black", markersize=11),
+        mark(
+            f"Intrusion ({n_intrusions})",
+            marker="*",
+            color=INTRUSION_COLOR,
+            markeredgecolor="black",
+            markersize=11,
+        ),
         Line2D([], [], color="gray", lw=0.8, ls="--", label="Heading to breaching point"),
-        Line2D([], [], color=PERIMETER_COLOR, lw=0.6, ls=":",
-               label="Dome at 30°, 60° elevation"),
+        Line2D([], [], color=PERIMETER_COLOR, lw=0.6, ls=":", label="Dome at 30°, 60° elevation"),
     ]
 
 
@@ -370,42 +479,97 @@ def plot_3d_view(
     _check_snapshot(snapshot, radius)
     events = list(events or ())
     fig = _new_figure((8.0, 6.4))
-    ax = fig.add_axes((0.0, 0.0, 1.0, 0.92), projection="3d")
+    ax = cast("Axes3D", fig.add_axes((0.0, 0.0, 1.0, 0.92), projection="3d"))
     defenders = np.asarray(snapshot.defenders, dtype=float).reshape(-1, 2)
     intruders = np.asarray(snapshot.intruders, dtype=float).reshape(-1, 2)
     d_alive = np.asarray(snapshot.defender_alive, dtype=bool)
     a_alive = np.asarray(snapshot.intruder_alive, dtype=bool)
     breaching = np.asarray(snapshot.breaching, dtype=float).reshape(-1)
 
-    azimuth, elevation = np.meshgrid(np.linspace(-np.pi, np.pi, 37),
-                                     np.linspace(0.0, np.pi / 2, 10))
-    ax.plot_wireframe(radius * np.cos(elevation) * np.cos(azimuth),
-                      radius * np.cos(elevation) * np.sin(azimuth), radius * np.sin(elevation),
-                      color=PERIMETER_COLOR, lw=0.4, alpha=0.45)
+    azimuth, elevation = np.meshgrid(
+        np.linspace(-np.pi, np.pi, 37), np.linspace(0.0, np.pi / 2, 10)
+    )
+    ax.plot_wireframe(
+        radius * np.cos(elevation) * np.cos(azimuth),
+        radius * np.cos(elevation) * np.sin(azimuth),
+        radius * np.sin(elevation),
+        color=PERIMETER_COLOR,
+        lw=0.4,
+        alpha=0.45,
+    )
     circle = np.linspace(0.0, 2 * np.pi, 361)
     ax.plot(radius * np.cos(circle), radius * np.sin(circle), 0.0, color=PERIMETER_COLOR, lw=2.0)
 
-    xyz = radius * np.stack([np.cos(defenders[:, 1]) * np.cos(defenders[:, 0]),
-                             np.cos(defenders[:, 1]) * np.sin(defenders[:, 0]),
-                             np.sin(defenders[:, 1])], axis=-1)
+    xyz = radius * np.stack(
+        [
+            np.cos(defenders[:, 1]) * np.cos(defenders[:, 0]),
+            np.cos(defenders[:, 1]) * np.sin(defenders[:, 0]),
+            np.sin(defenders[:, 1]),
+        ],
+        axis=-1,
+    )
     has_bp = a_alive & np.isfinite(breaching)
     bp = radius * np.stack([np.cos(breaching), np.sin(breaching)], axis=-1)
     for j in np.flatnonzero(has_bp):
-        ax.plot([intruders[j, 0], bp[j, 0]], [intruders[j, 1], bp[j, 1]], [0.0, 0.0],
-                color=INTRUDER_COLOR, lw=0.8, ls="--", alpha=0.55)
-    flat = {"depthshade": False, "linewidths": 0.8}
-    ax.scatter(bp[has_bp, 0], bp[has_bp, 1], 0.0, s=40, color=BREACHING_COLOR,
-               edgecolors="darkgoldenrod", **flat)
-    ax.scatter(xyz[d_alive, 0], xyz[d_alive, 1], xyz[d_alive, 2], s=44, color=DEFENDER_COLOR,
-               edgecolors="navy", **flat)
-    ax.scatter(intruders[a_alive, 0], intruders[a_alive, 1], 0.0, s=30, color=INTRUDER_COLOR,
-               edgecolors="darkred", **flat)
+        ax.plot(
+            [intruders[j, 0], bp[j, 0]],
+            [intruders[j, 1], bp[j, 1]],
+            [0.0, 0.0],
+            color=INTRUDER_COLOR,
+            lw=0.8,
+            ls="--",
+            alpha=0.55,
+        )
+    flat: dict[str, Any] = {"depthshade": False, "linewidths": 0.8}
+    ax.scatter(
+        bp[has_bp, 0],
+        bp[has_bp, 1],
+        0.0,
+        s=40,
+        color=BREACHING_COLOR,
+        edgecolors="darkgoldenrod",
+        **flat,
+    )
+    ax.scatter(
+        xyz[d_alive, 0],
+        xyz[d_alive, 1],
+        xyz[d_alive, 2],
+        s=44,
+        color=DEFENDER_COLOR,
+        edgecolors="navy",
+        **flat,
+    )
+    ax.scatter(
+        intruders[a_alive, 0],
+        intruders[a_alive, 1],
+        0.0,
+        s=30,
+        color=INTRUDER_COLOR,
+        edgecolors="darkred",
+        **flat,
+    )
     captures = _event_points(events, "capture", snapshot.time)
     intrusions = _event_points(events, "intrusion", snapshot.time)
-    ax.scatter(captures[:, 0], captures[:, 1], 0.0, s=60, marker="X", color=CAPTURE_COLOR,
-               edgecolors="white", **flat)
-    ax.scatter(intrusions[:, 0], intrusions[:, 1], 0.0, s=90, marker="*", color=INTRUSION_COLOR,
-               edgecolors="black", **flat)
+    ax.scatter(
+        captures[:, 0],
+        captures[:, 1],
+        0.0,
+        s=60,
+        marker="X",
+        color=CAPTURE_COLOR,
+        edgecolors="white",
+        **flat,
+    )
+    ax.scatter(
+        intrusions[:, 0],
+        intrusions[:, 1],
+        0.0,
+        s=90,
+        marker="*",
+        color=INTRUSION_COLOR,
+        edgecolors="black",
+        **flat,
+    )
 
     half = _extent(radius, [intruders[a_alive], captures, intrusions])
     top = max(1.05 * radius, 0.3 * half)
@@ -418,8 +582,13 @@ def plot_3d_view(
     ax.set_ylabel("y (m)")
     ax.set_zlabel("z (m)")
     ax.view_init(elev=28, azim=-60)
-    ax.legend(handles=_legend_handles(len(captures), len(intrusions))[:6], loc="upper left",
-              bbox_to_anchor=(0.0, 1.0), fontsize=8, frameon=False)
+    ax.legend(
+        handles=_legend_handles(len(captures), len(intrusions))[:6],
+        loc="upper left",
+        bbox_to_anchor=(0.0, 1.0),
+        fontsize=8,
+        frameon=False,
+    )
     fig.suptitle((title + "\n" if title else "") + f"t = {snapshot.time:.2f} s", fontsize=10)
     return fig
 
@@ -483,9 +652,15 @@ def save_animation(
     class _GifWriter(PillowWriter):
         # PillowWriter picks the format from the suffix; the temporary file has none
         def finish(self) -> None:
-            self._frames[0].save(self.outfile, format="GIF", save_all=True,
-                                 append_images=self._frames[1:],
-                                 duration=int(1000 / self.fps), loop=0)
+            frames = self._frames  # type: ignore[attr-defined]
+            frames[0].save(
+                self.outfile,
+                format="GIF",
+                save_all=True,
+                append_images=frames[1:],
+                duration=int(1000 / self.fps),
+                loop=0,
+            )
 
     # one render per frame: artists are updated in place rather than redrawn from scratch
     writer = _GifWriter(fps=fps)

@@ -1,0 +1,597 @@
+"""``reproduce``: the paper's experiments end to end, written up as ``REPORT.md``.
+
+The report holds our tables beside the paper's (GAME.md section 8), every figure of the
+paper's experiments as PNG (seed Figures 5-10), and a checklist of the paper's claims, each
+marked *holds* or *does not hold* with the numbers that decide it (or *not checked* with the
+reason, when a policy it needs is unavailable).
+
+Two modes:
+
+- ``quick`` plays the shipped ``gnn`` and ``mlp`` checkpoints. The two figures that need one
+  network per setting (demonstration counts, Figure 8; intruders sensed, Figure 10) train
+  small networks on small demonstration sets.
+- ``full`` regenerates the demonstrations and retrains every network with the library
+  functions behind the ``generate`` and ``train`` commands, as the paper did.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import platform
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+from .errors import PerimeterDefenseError
+from .evaluation import PAPER_POLICIES, PAPER_SIZES, Cell, EvaluationConfig, evaluate
+from .io import atomic_path, atomic_write_text
+from .tables import (
+    SMALL_SCALE_MAX,
+    accuracies,
+    accuracy_tables,
+    comparisons,
+    fraction_table,
+    table_markdown,
+    tables_csv,
+    tables_markdown,
+)
+
+MODES = ("quick", "full")
+
+
+@dataclass(frozen=True)
+class ReproduceConfig:
+    """What ``reproduce`` runs; the defaults are the paper's experiments."""
+
+    mode: str = "quick"
+    """quick: shipped models; full: regenerate demonstrations and retrain."""
+    sizes: tuple[int, ...] = PAPER_SIZES
+    """Team sizes of the main sweep (Tables 1-2, Figure 5)."""
+    trials: int = 10
+    """Seeded games per policy and size in the main sweep."""
+    seed: int = 0
+    """Trial t uses seed + t."""
+    policies: tuple[str, ...] = PAPER_POLICIES
+    """Policies of the main sweep; unavailable learned ones are reported and skipped."""
+    snapshot_sizes: tuple[int, ...] = (6, 20, 100)
+    """Team sizes of the top views (Figure 6)."""
+    endgame_size: int = 20
+    """Team size of the end-of-game comparison (Figure 7)."""
+    radius_team_size: int = 40
+    """Team size of the radius sweep (Figure 9)."""
+    radius_factors: tuple[float, ...] = (1.0, 2.0, 4.0, 8.0)
+    """Dome radii of the radius sweep, in units of the default sqrt(N / 10) (2 m at N = 40)."""
+    radius_trials: int = 5
+    """Seeded games per radius."""
+    study_sizes: tuple[int, ...] = (10, 20, 30, 40, 50)
+    """Team sizes of the demonstrations and intruders-sensed studies (Figures 8, 10)."""
+    study_trials: int = 5
+    """Seeded games per size in those studies."""
+    demonstrations: tuple[int, ...] = (100, 300, 1000, 3000)
+    """Training states of the sample-efficiency study (Figure 8)."""
+    sensed: tuple[int, ...] = (1, 3, 5, 10)
+    """N_A^f values of the intruders-sensed study (Figure 10)."""
+    study_samples: int = 3000
+    """States generated for each study dataset (split 60/20/20 by the generator)."""
+    study_epochs: int = 5
+    """Training epochs of each study network."""
+    full_samples: int = 20000
+    """full: states generated for the main gnn and mlp networks."""
+    full_epochs: int = 20
+    """full: training epochs of the main networks."""
+    expert_scale_size: int = 1000
+    """Team size at which one expert planning step is timed."""
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise PerimeterDefenseError(f"unknown mode {self.mode!r}; choose one of {MODES}")
+        for name in ("sizes", "policies", "snapshot_sizes", "radius_factors", "study_sizes",
+                     "demonstrations", "sensed"):
+            object.__setattr__(self, name, tuple(getattr(self, name)))
+            if not getattr(self, name):
+                raise PerimeterDefenseError(f"{name} must not be empty")
+        for name in ("trials", "radius_trials", "study_trials", "study_samples", "study_epochs",
+                     "full_samples", "full_epochs", "endgame_size", "radius_team_size",
+                     "expert_scale_size"):
+            if getattr(self, name) < 1:
+                raise PerimeterDefenseError(f"{name} must be at least 1; got {getattr(self, name)}")
+        if any(r <= 0 or not math.isfinite(r) for r in self.radius_factors):
+            raise PerimeterDefenseError(
+                f"radius_factors must be positive; got {self.radius_factors}"
+            )
+
+
+def sized_config(mode: str = "quick", sizes: Sequence[int] | None = None,
+                 trials: int | None = None, seed: int = 0) -> ReproduceConfig:
+    """The paper's experiments, or all of them scaled to the given team sizes and trials.
+
+    With ``sizes``, every sweep stays within them: the top views use the smallest, middle and
+    largest size, the end-of-game comparison and the radius sweep the largest size up to 20 and
+    40, and the studies of Figures 8 and 10 the sizes from 10 to 50 (all sizes when none
+    fall there); tiny sizes also shrink the study networks, so a toy run takes seconds.
+    """
+    base = ReproduceConfig(mode=mode, seed=seed)
+    changes: dict[str, Any] = {}
+    if trials is not None:
+        changes.update(trials=trials, radius_trials=min(trials, base.radius_trials),
+                       study_trials=min(trials, base.study_trials))
+    if sizes is not None:
+        sizes = tuple(sorted(set(sizes)))
+        middle = sizes[len(sizes) // 2]
+        studies = tuple(n for n in sizes if 10 <= n <= 50) or sizes
+        changes.update(
+            sizes=sizes, snapshot_sizes=tuple(dict.fromkeys((sizes[0], middle, sizes[-1]))),
+            endgame_size=max([n for n in sizes if n <= 20] or [sizes[0]]),
+            radius_team_size=max([n for n in sizes if n <= 40] or [sizes[0]]),
+            study_sizes=studies, expert_scale_size=min(base.expert_scale_size,
+                                                       max(10 * sizes[-1], 50)))
+        if sizes[-1] < 10:  # a toy run: small networks, two settings per study
+            changes.update(radius_factors=(1.0, 2.0), demonstrations=(40, 120), sensed=(1, 3),
+                           study_samples=200, study_epochs=1, full_samples=200, full_epochs=1)
+    return replace(base, **changes)
+
+
+@dataclass
+class Claim:
+    """One of the paper's claims and whether our runs bear it out."""
+
+    text: str
+    status: str
+    """``holds``, ``does not hold`` or ``not checked``."""
+    evidence: str
+
+
+@dataclass
+class _Run:
+    out: Path
+    config: ReproduceConfig
+    workers: int | None
+    progress: bool
+    available: list[str] = field(default_factory=list)
+    unavailable: dict[str, str] = field(default_factory=dict)
+    checkpoints: dict[str, str] = field(default_factory=dict)
+    timings: dict[str, float] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+
+
+# ----------------------------------------------------------------------------------------
+# the steps
+
+
+def _availability(run: _Run) -> None:
+    from .evaluation import check_policies
+
+    for name in run.config.policies:
+        options = {name: run.checkpoints[name]} if name in run.checkpoints else {}
+        try:
+            check_policies([name], options)
+        except PerimeterDefenseError as exc:
+            run.unavailable[name] = str(exc)
+        else:
+            run.available.append(name)
+    if not run.available:
+        raise PerimeterDefenseError("no policy of the sweep is available: "
+                                    + "; ".join(run.unavailable.values()))
+
+
+def _sweep(run: _Run, name: str, config: EvaluationConfig) -> list[dict[str, Any]]:
+    start = time.perf_counter()
+    result = evaluate(config, run.out / "sweeps" / name, workers=run.workers,
+                      progress=run.progress)
+    run.timings[name] = time.perf_counter() - start
+    return result.rows
+
+
+def _import_library(module: str, names: Sequence[str]):
+    import importlib
+
+    try:
+        mod = importlib.import_module(f"{__package__}.{module}")
+    except ModuleNotFoundError as exc:
+        raise PerimeterDefenseError(
+            f"this step needs perimeter_defense.{module} ({exc}); it is not installed"
+        ) from None
+    missing = [n for n in names if not hasattr(mod, n)]
+    if missing:
+        raise PerimeterDefenseError(
+            f"perimeter_defense.{module} lacks {', '.join(missing)}, which this step needs"
+        )
+    return mod
+
+
+def _train_network(run: _Run, tag: str, samples: int, epochs: int, model: str,
+                   n_intruder_features: int = 10, max_train_samples: int | None = None) -> str:
+    """Generate (or reuse) a demonstration set and train one network; returns its checkpoint."""
+    datagen = _import_library("datagen", ("DatagenConfig", "generate"))
+    training = _import_library("training", ("TrainConfig", "train"))
+    data = run.out / "work" / f"data-{samples}-nf{n_intruder_features}"
+    datagen.generate(datagen.DatagenConfig(samples=samples, seed=run.config.seed,
+                                           n_intruder_features=n_intruder_features,
+                                           shard_size=min(2000, samples)),
+                     data, workers=run.workers or os.cpu_count() or 1, progress=run.progress)
+    result = training.train(data, run.out / "work" / f"train-{tag}",
+                            training.TrainConfig(model=model, epochs=epochs, seed=run.config.seed,
+                                                 max_train_samples=max_train_samples),
+                            progress=run.progress)
+    return str(result["best"])
+
+
+def _full_models(run: _Run) -> None:
+    start = time.perf_counter()
+    cfg = run.config
+    for model in ("gnn", "mlp"):
+        if model in cfg.policies:
+            run.checkpoints[model] = _train_network(run, model, cfg.full_samples, cfg.full_epochs,
+                                                    model)
+    run.timings["retrain"] = time.perf_counter() - start
+
+
+def _top_views(run: _Run) -> dict[str, Any]:
+    from .figures import plot_top_views, top_view_of
+
+    cfg = run.config
+    figures: dict[str, Any] = {}
+    policy = "gnn" if "gnn" in run.available else run.available[0]
+    panels = [top_view_of(_cell(run, policy, n, cfg.seed)) for n in cfg.snapshot_sizes]
+    figures["fig6_top_views"] = plot_top_views(
+        panels, title=f"{policy}: top views at the end of the game (seed Figure 6)")
+    end = [p for p in ("gnn", "greedy", "random", "mlp") if p in run.available]
+    panels = [top_view_of(_cell(run, p, cfg.endgame_size, cfg.seed)) for p in end]
+    figures["fig7_endgames"] = plot_top_views(
+        panels, ncols=min(2, len(panels)),
+        title=f"the same {cfg.endgame_size} vs {cfg.endgame_size} game at its end "
+              "(seed Figure 7)")
+    return figures
+
+
+def _cell(run: _Run, policy: str, n: int, seed: int, **options: Any) -> Cell:
+    from .evaluation import DEFAULT_REPLAN_EVERY
+
+    return Cell(policy, n, seed, replan_every=DEFAULT_REPLAN_EVERY.get(policy, 1),
+                checkpoint=run.checkpoints.get(policy), **options)
+
+
+def _radius_rows(run: _Run) -> list[dict[str, Any]]:
+    cfg = run.config
+    from .scenarios import radius_for
+
+    policies = tuple(p for p in ("gnn", "greedy") if p in run.available) or (run.available[0],)
+    rows: list[dict[str, Any]] = []
+    for factor in cfg.radius_factors:
+        radius = factor * radius_for(cfg.radius_team_size)
+        rows += _sweep(run, f"radius-x{factor:g}", EvaluationConfig(
+            policies=policies, sizes=(cfg.radius_team_size,), trials=cfg.radius_trials,
+            seed=cfg.seed, radius=radius,
+            checkpoints={p: run.checkpoints[p] for p in policies if p in run.checkpoints}))
+    return rows
+
+
+def _study_rows(run: _Run) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """Rows of the sample-efficiency and intruders-sensed studies (gnn networks trained here)."""
+    cfg = run.config
+    samples = cfg.study_samples if cfg.mode == "quick" else max(cfg.study_samples,
+                                                                max(cfg.demonstrations) * 2)
+    start = time.perf_counter()
+    demo_rows: list[dict[str, Any]] = []
+    sensed_rows: list[dict[str, Any]] = []
+    for count in cfg.demonstrations:
+        ckpt = _train_network(run, f"gnn-demos-{count}", samples, cfg.study_epochs, "gnn",
+                              max_train_samples=count)
+        rows = _sweep(run, f"demos-{count}", EvaluationConfig(
+            policies=("gnn",), sizes=cfg.study_sizes, trials=cfg.study_trials, seed=cfg.seed,
+            checkpoints={"gnn": ckpt}))
+        demo_rows += [{**r, "demonstrations": count} for r in rows]
+    for k in cfg.sensed:
+        ckpt = _train_network(run, f"gnn-nf{k}", samples, cfg.study_epochs, "gnn",
+                              n_intruder_features=k)
+        rows = _sweep(run, f"sensed-{k}", EvaluationConfig(
+            policies=("gnn",), sizes=cfg.study_sizes, trials=cfg.study_trials, seed=cfg.seed,
+            n_intruder_features=k, checkpoints={"gnn": ckpt}))
+        sensed_rows += rows
+    run.timings["studies"] = time.perf_counter() - start
+    return demo_rows, sensed_rows
+
+
+def _expert_scale(run: _Run) -> tuple[float, int]:
+    """Seconds of one expert planning step (payoffs and matching) at the configured size."""
+    from .game import Game
+    from .policies import make_policy
+    from .scenarios import sample_scenario
+
+    n = run.config.expert_scale_size
+    game = Game(sample_scenario(n, seed=run.config.seed))
+    policy = make_policy("expert")
+    start = time.perf_counter()
+    targets = policy.act(game)
+    return time.perf_counter() - start, int((targets >= 0).sum())
+
+
+# ----------------------------------------------------------------------------------------
+# claims
+
+
+def _frac(acc, policy: str, n: int) -> float | None:
+    for a in acc:
+        if a.policy == policy and a.team_size == n:
+            return a.fraction_mean
+    return None
+
+
+def _ratios(comp, other: str, sizes) -> dict[int, float]:
+    return {c.team_size: c.ratio for c in comp if c.other == other and c.team_size in sizes}
+
+
+def _fmt_map(values: dict, digits: int = 2) -> str:
+    def key(k: Any) -> str:
+        return f"{k:.3g}" if isinstance(k, float) else str(k)
+
+    return ", ".join(f"{key(k)}: {v:.{digits}f}" for k, v in values.items())
+
+
+def check_claims(run_rows: dict[str, list[dict[str, Any]]], unavailable: dict[str, str],
+                 expert_step: tuple[int, float, int] | None = None) -> list[Claim]:
+    """Each claim of GAME.md section 8, decided by our rows.
+
+    Args:
+        run_rows: ``main`` (the sweep), ``radius``, ``demonstrations``, ``sensed`` rows.
+        unavailable: policies that could not be played, with the reason.
+        expert_step: ``(N, seconds, assigned)`` of one expert planning step.
+    """
+    main = run_rows.get("main", [])
+    acc = accuracies(main) if main else []
+    comp = comparisons(main, "gnn") if main else []
+    policies = {r["policy"] for r in main}
+    sizes = sorted({int(r["team_size"]) for r in main})
+    small = [n for n in sizes if n <= SMALL_SCALE_MAX]
+    large = [n for n in sizes if n > SMALL_SCALE_MAX]
+    claims: list[Claim] = []
+
+    def missing(*names: str) -> str | None:
+        gone = [n for n in names if n not in policies]
+        if not gone:
+            return None
+        return "; ".join(f"{n} " + ("not available (see Not run)" if n in unavailable
+                                    else "not in the sweep") for n in gone)
+
+    # 1. gnn close to the expert at small N
+    text = "gnn is close to the expert at small N (0.80-0.95 of its captures)"
+    why = missing("gnn", "expert")
+    if why or not small:
+        claims.append(Claim(text, "not checked", why or "no small team sizes in the sweep"))
+    else:
+        r = _ratios(comp, "expert", small)
+        ok = bool(r) and all(v >= 0.80 for v in r.values())
+        claims.append(Claim(text, "holds" if ok else "does not hold",
+                            f"gnn / expert captures by N: {_fmt_map(r)} (paper 0.80-0.95)"))
+    # 2. gnn beats greedy, random and mlp at every N
+    text = "gnn beats greedy, random and mlp at every N"
+    why = missing("gnn", "greedy", "random", "mlp")
+    present = [p for p in ("greedy", "random", "mlp") if p in policies]
+    if "gnn" not in policies or not present:
+        claims.append(Claim(text, "not checked", why or ""))
+    else:
+        parts, ok = [], True
+        for other in present:
+            r = _ratios(comp, other, sizes)
+            ok &= bool(r) and all(v > 1.0 for v in r.values())
+            parts.append(f"gnn / {other}: {_fmt_map(r)}")
+        status = ("holds" if ok else "does not hold") if not why else \
+            ("does not hold" if not ok else "not checked")
+        claims.append(Claim(text, status, "; ".join(parts) + (f" ({why})" if why else "")))
+    # 3. gnn flat over N
+    text = "gnn's fraction caught stays flat as N grows (trained at N = 10)"
+    why = missing("gnn")
+    if why or 10 not in sizes or not large:
+        claims.append(Claim(text, "not checked", why or "needs N = 10 and N > 10 in the sweep"))
+    else:
+        base = _frac(acc, "gnn", 10)
+        fr = {n: _frac(acc, "gnn", n) for n in large}
+        worst = max(abs(v - base) for v in fr.values())
+        claims.append(Claim(text, "holds" if worst <= 0.10 else "does not hold",
+                            f"at N = 10: {base:.2f}; at N > 10: {_fmt_map(fr)}; largest gap "
+                            f"{worst:.2f} (holds if <= 0.10; paper 0.63 vs 0.53-0.59)"))
+    # 4. mlp below random past N = 40
+    text = "mlp falls below random past N = 40"
+    why = missing("mlp", "random")
+    beyond = [n for n in sizes if n > 40]
+    if why or not beyond:
+        claims.append(Claim(text, "not checked", why or "no N > 40 in the sweep"))
+    else:
+        pairs = {n: (_frac(acc, "mlp", n), _frac(acc, "random", n)) for n in beyond}
+        ok = all(m < r for m, r in pairs.values())
+        claims.append(Claim(text, "holds" if ok else "does not hold", ", ".join(
+            f"N = {n}: mlp {m:.2f} vs random {r:.2f}" for n, (m, r) in pairs.items())))
+    # 5. more demonstrations help
+    text = "more demonstrations help"
+    rows = run_rows.get("demonstrations", [])
+    if not rows:
+        claims.append(Claim(text, "not checked", "the sample-efficiency study did not run"))
+    else:
+        means = _means_by(rows, "demonstrations")
+        values = list(means.values())
+        ok = values[-1] > values[0] and all(b >= a - 0.02 for a, b in zip(values, values[1:]))
+        claims.append(Claim(text, "holds" if ok else "does not hold",
+                            "mean fraction caught by training states: " + _fmt_map(means)
+                            + " (holds if rising, dips <= 0.02)"))
+    # 6. larger radius drives captures to zero
+    rows = run_rows.get("radius", [])
+    fixed = sorted({int(r["team_size"]) for r in rows}) or [40]
+    text = f"a larger radius at fixed N = {', '.join(map(str, fixed))} drives captures to zero"
+    if not rows:
+        claims.append(Claim(text, "not checked", "the radius sweep did not run"))
+    else:
+        parts, ok = [], True
+        for policy in sorted({r["policy"] for r in rows}):
+            means = _means_by([r for r in rows if r["policy"] == policy], "radius")
+            values = list(means.values())
+            ok_p = values[-1] <= 0.05 and values[-1] < values[0]
+            if policy == "gnn" or "gnn" not in {r["policy"] for r in rows}:
+                ok &= ok_p
+            parts.append(f"{policy} by R: {_fmt_map(means)}")
+        claims.append(Claim(text, "holds" if ok else "does not hold",
+                            "; ".join(parts) + " (holds if the largest R gives <= 0.05)"))
+    # 7. more sensed intruders help
+    text = "more sensed intruders (N_A^f) help"
+    rows = run_rows.get("sensed", [])
+    if not rows:
+        claims.append(Claim(text, "not checked", "the intruders-sensed study did not run"))
+    else:
+        means = _means_by(rows, "n_intruder_features")
+        values = list(means.values())
+        ok = values[-1] > values[0]
+        claims.append(Claim(text, "holds" if ok else "does not hold",
+                            "mean fraction caught by N_A^f: " + _fmt_map(means)
+                            + " (holds if the largest beats the smallest)"))
+    # 8. the expert scales
+    text = "a linear-assignment expert runs at N = 1000 (the paper's stopped at N = 10)"
+    if expert_step is None:
+        claims.append(Claim(text, "not checked", "not timed"))
+    else:
+        n, seconds, assigned = expert_step
+        ok = seconds < 10.0
+        big = max((n_ for n_ in sizes if "expert" in policies), default=None)
+        claims.append(Claim(text, "holds" if ok else "does not hold",
+                            f"one expert planning step at N = {n}: {seconds:.2f} s, "
+                            f"{assigned} defenders assigned"
+                            + (f"; whole games played up to N = {big} in the sweep" if big
+                               else "")))
+    return claims
+
+
+def _means_by(rows: list[dict[str, Any]], key: str) -> dict[Any, float]:
+    groups: dict[Any, list[float]] = {}
+    for r in rows:
+        m = r.get("n_intruders") or r["team_size"]
+        groups.setdefault(r[key], []).append(int(r["captures"]) / int(m))
+    return {k: sum(v) / len(v) for k, v in sorted(groups.items())}
+
+
+# ----------------------------------------------------------------------------------------
+# the report
+
+
+def _save(fig, path: Path) -> None:
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=110)
+
+
+def reproduce(config: ReproduceConfig = ReproduceConfig(), out: str | os.PathLike = "report",
+              workers: int | None = None, progress: bool = True) -> Path:
+    """Run the experiments of ``config`` and write ``out/REPORT.md``; returns its path.
+
+    Sweeps resume from their results logs, so an interrupted ``reproduce`` rerun with the
+    same configuration only plays the games it had not finished.
+    """
+    from . import figures as F
+
+    start = time.perf_counter()
+    out = Path(out)
+    run = _Run(out, config, workers, progress)
+    if config.mode == "full":
+        _full_models(run)
+    _availability(run)
+    policies = tuple(p for p in config.policies if p in run.available)
+    main = _sweep(run, "main", EvaluationConfig(
+        policies=policies, sizes=config.sizes, trials=config.trials, seed=config.seed,
+        checkpoints={p: run.checkpoints[p] for p in policies if p in run.checkpoints}))
+    rows: dict[str, list[dict[str, Any]]] = {"main": main}
+    figs: dict[str, Any] = {"fig5_fraction_by_team_size": F.plot_fraction_by_team_size(
+        main, title="fraction of intruders caught (seed Figure 5)")}
+    figs.update(_top_views(run))
+    rows["radius"] = _radius_rows(run)
+    figs["fig9_fraction_by_radius"] = F.plot_fraction_by_radius(
+        rows["radius"], title=f"N = {config.radius_team_size}: fraction caught by perimeter "
+                              "radius (seed Figure 9)")
+    try:
+        demo_rows, sensed_rows = _study_rows(run)
+    except PerimeterDefenseError as exc:
+        run.notes.append(f"The studies of Figures 8 and 10 did not run: {exc}")
+    else:
+        rows["demonstrations"], rows["sensed"] = demo_rows, sensed_rows
+        figs["fig8_sample_efficiency"] = F.plot_sample_efficiency(
+            demo_rows, title="gnn: fraction caught by training states (seed Figure 8)")
+        figs["fig10_fraction_by_sensed"] = F.plot_fraction_by_sensed(
+            sensed_rows, title="gnn: fraction caught by intruders sensed (seed Figure 10)")
+    seconds, assigned = _expert_scale(run)
+    claims = check_claims(rows, run.unavailable, (config.expert_scale_size, seconds, assigned))
+
+    figure_dir = out / "figures"
+    for name, fig in figs.items():
+        _save(fig, figure_dir / f"{name}.png")
+    atomic_write_text(out / "tables.csv", tables_csv(main))
+    atomic_write_text(out / "tables.md", tables_markdown(main))
+    atomic_write_text(out / "claims.json", json.dumps([asdict(c) for c in claims], indent=1)
+                      + "\n")
+    run.timings["total"] = time.perf_counter() - start
+    order = sorted(figs, key=lambda name: int(name[3:].split("_")[0]))
+    text = _report_text(run, rows, order, claims)
+    path = out / "REPORT.md"
+    atomic_write_text(path, text)
+    atomic_write_text(out / "reproduce.json", json.dumps(
+        {"config": asdict(config), "timings": run.timings, "available": run.available,
+         "unavailable": run.unavailable, "checkpoints": run.checkpoints}, indent=1) + "\n")
+    return path
+
+
+_FIGURE_CAPTIONS = {
+    "fig5_fraction_by_team_size": "Figure 5: fraction of intruders caught by team size, "
+                                  "mean ± std over trials.",
+    "fig6_top_views": "Figure 6: top views at the end of games of several sizes.",
+    "fig7_endgames": "Figure 7: the same game at its end under each policy.",
+    "fig8_sample_efficiency": "Figure 8: sample efficiency, gnn trained on growing numbers of "
+                              "expert-labelled states.",
+    "fig9_fraction_by_radius": "Figure 9: fraction caught against the perimeter radius.",
+    "fig10_fraction_by_sensed": "Figure 10: fraction caught against the number of intruders "
+                                "sensed.",
+}
+
+
+def _report_text(run: _Run, rows: dict[str, list[dict[str, Any]]], figure_names: list[str],
+                 claims: list[Claim]) -> str:
+    cfg = run.config
+    main = rows["main"]
+    lines = [
+        "# Reproduction report: GNNs for decentralized multi-agent perimeter defense",
+        "",
+        f"Mode `{cfg.mode}`: "
+        + ("the shipped gnn and mlp networks; the studies of Figures 8 and 10 train small "
+           "networks." if cfg.mode == "quick" else
+           "demonstrations regenerated and every network retrained."),
+        f"Main sweep: policies {', '.join(sorted({r['policy'] for r in main}))}; team sizes "
+        f"{', '.join(map(str, cfg.sizes))}; {cfg.trials} trials from seed {cfg.seed} (trial t "
+        "uses seed + t, the same scenarios for every policy).",
+        f"Machine: {platform.machine()}, {os.cpu_count()} cores, Python "
+        f"{platform.python_version()}.",
+        "",
+        "## Claims",
+        "",
+        "| Claim | Verdict | Numbers that decide it |",
+        "|---|---|---|",
+    ]
+    for c in claims:
+        lines.append(f"| {c.text} | **{c.status}** | {c.evidence} |")
+    lines += ["", "## Tables", "",
+              "Our numbers, mean ± std over trials, with the paper's in parentheses "
+              "(seed Tables 1-2; GAME.md section 8).", ""]
+    for table in accuracy_tables(main):
+        lines += [table_markdown(table), ""]
+    lines += [table_markdown(fraction_table(main)), ""]
+    lines += ["## Figures", ""]
+    for name in figure_names:
+        lines += [f"![{name}](figures/{name}.png)", "", _FIGURE_CAPTIONS.get(name, name), ""]
+    lines += ["## Run", "", "| Step | Wall clock (s) |", "|---|---|"]
+    for step, seconds in run.timings.items():
+        lines.append(f"| {step} | {seconds:.1f} |")
+    game_seconds = sum(float(r.get("wall_clock") or 0) for r in main)
+    lines += ["", f"Main sweep: {len(main)} games, {game_seconds:.1f} s of game time "
+              f"summed over workers.", ""]
+    if run.unavailable or run.notes:
+        lines += ["## Not run", ""]
+        lines += [f"- `{name}`: {why}" for name, why in run.unavailable.items()]
+        lines += [f"- {note}" for note in run.notes]
+        lines.append("")
+    return "\n".join(lines)
