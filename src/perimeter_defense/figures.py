@@ -54,8 +54,11 @@ def curves(rows: Sequence[dict[str, Any]], x: str, group: str
     """
     buckets: dict[Any, dict[Any, list[float]]] = defaultdict(lambda: defaultdict(list))
     for row in rows:
-        if row.get(x) is None:
-            raise PerimeterDefenseError(f"result rows lack the field {x!r} this figure plots")
+        for name in (x, group):
+            if row.get(name) is None:
+                raise PerimeterDefenseError(
+                    f"result rows lack the field {name!r} this figure plots"
+                )
         buckets[row.get(group)][row[x]].append(_fraction(row))
     out = {}
     for key in sorted(buckets, key=_sort_key):

@@ -182,7 +182,9 @@ def load_scenario(path: str | os.PathLike) -> Scenario:
     """
     path = Path(path)
     try:
-        data = json.loads(path.read_text())
+        # integers parse as floats: a huge one becomes inf (rejected below), never an
+        # OverflowError or Python's limit on integer digits
+        data = json.loads(path.read_text(), parse_int=float)
     except FileNotFoundError:
         raise PerimeterDefenseError(f"scenario file {str(path)!r} does not exist") from None
     except (OSError, UnicodeDecodeError) as exc:
@@ -191,6 +193,8 @@ def load_scenario(path: str | os.PathLike) -> Scenario:
         raise PerimeterDefenseError(
             f"scenario file {str(path)!r} is not valid JSON: {exc.msg} at line {exc.lineno}"
         ) from None
+    except RecursionError:
+        raise PerimeterDefenseError(f"scenario file {str(path)!r} is nested too deeply") from None
     if not isinstance(data, dict):
         raise PerimeterDefenseError(f"scenario file {str(path)!r} must hold a JSON object")
     unknown = set(data) - _FILE_KEYS
