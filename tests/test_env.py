@@ -79,7 +79,8 @@ def test_spaces_are_cached_and_contain_observations(action_type):
         obs, *_ = e.step(actions)
     assert e.state_space.contains(e.state())
     assert ("action_mask" in e.observation_space("defender_0").spaces) == (
-        action_type == "discrete")
+        action_type == "discrete"
+    )
 
 
 def test_action_mask_marks_filled_slots_and_hold():
@@ -105,13 +106,14 @@ def test_reset_seeds_the_scenario_and_later_resets():
 
 
 def test_environment_leaves_global_rng_alone():
-    state = np.random.get_state()[1].copy()
+    # the legacy global state is exactly what must stay untouched
+    state = np.random.get_state()[1].copy()  # noqa: NPY002
     e = parallel_env(**SMALL)
     e.reset(seed=3)
     e.reset()
     for _ in range(5):
         e.step(e.expert_actions())
-    np.testing.assert_array_equal(np.random.get_state()[1], state)
+    np.testing.assert_array_equal(np.random.get_state()[1], state)  # noqa: NPY002
 
 
 @pytest.mark.parametrize("n, seed", [(3, 0), (6, 4), (10, 2)])
@@ -166,8 +168,11 @@ def test_continuous_expert_headings_capture_like_the_expert():
         e = parallel_env(n_defenders=6, action_type="continuous")
         e.reset(seed=seed)
         _play_through(e, lambda e: e.expert_actions())
-        ref = play(sample_scenario(6, seed=seed), make_policy("expert"),
-                   GameConfig(intruder_strategy="threat"))
+        ref = play(
+            sample_scenario(6, seed=seed),
+            make_policy("expert"),
+            GameConfig(intruder_strategy="threat"),
+        )
         assert abs(int(e.result().captures[0]) - int(ref.captures[0])) <= 1
 
 
@@ -264,8 +269,16 @@ def test_constructor_rejects_bad_options(kwargs, match):
 
 
 def test_configuration_fields_reach_the_game():
-    e = parallel_env(n_defenders=2, n_intruders=5, scenario="annulus", annulus_outer=1.5,
-                     intruder_speed=0.5, hops=1, n_intruder_features=4, radius=2.0)
+    e = parallel_env(
+        n_defenders=2,
+        n_intruders=5,
+        scenario="annulus",
+        annulus_outer=1.5,
+        intruder_speed=0.5,
+        hops=1,
+        n_intruder_features=4,
+        radius=2.0,
+    )
     e.reset(seed=0)
     assert e.game.config.intruder_speed == 0.5
     assert e.game.perception_config.hops == 1

@@ -61,7 +61,7 @@ def test_sample_efficiency_by_demonstration_count():
     fig = figures.plot_sample_efficiency(rows)
     _renders(fig)
     assert [line.get_label() for line in fig.axes[0].get_lines()] == [
-        "100 demonstrations", "1,000 demonstrations"]
+        "100 training states", "1,000 training states"]
 
 
 def test_fraction_by_radius_and_by_intruders_sensed():

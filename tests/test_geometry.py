@@ -186,3 +186,16 @@ def test_negative_payoffs_equal_the_full_matrix_where_negative(rng):
     full = np.where(allowed, payoff_matrix(s.defenders, s.intruders, s.radius), np.inf)
     fast = negative_payoffs(s.defenders, s.intruders, allowed, s.radius)
     np.testing.assert_array_equal(np.where(fast < 0, fast, np.inf), np.where(full < 0, full, np.inf))
+
+
+@pytest.mark.parametrize("nu", [0.3, 0.8, 1.0])
+def test_unimodal_fast_path_equals_the_grid_scan(rng, nu):
+    from perimeter_defense.geometry import _solve_grid, _solve_unimodal
+
+    for _ in range(3000):
+        cos_phi = np.cos(rng.uniform(0, np.pi / 2) * rng.choice([1.0, 0.1]))
+        psi = rng.uniform(0, np.pi) * rng.choice([1.0, 0.05])
+        rho = np.exp(rng.uniform(np.log(1.0001), np.log(15)))
+        _, fast = _solve_unimodal(cos_phi, psi, rho, nu, np.arccos(1 / rho))
+        _, grid = _solve_grid(cos_phi, psi, rho, nu)
+        assert fast >= grid - 1e-10

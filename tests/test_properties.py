@@ -24,10 +24,12 @@ from perimeter_defense.game import CAPTURED, INTRUDED, UNRESOLVED
 from perimeter_defense.geometry import wrap_angle
 
 # derandomized: the same examples on every run, so `make test` cannot turn flaky
-FAST = settings(max_examples=60, deadline=None, derandomize=True,
-                suppress_health_check=[HealthCheck.too_slow])
-GAMES = settings(max_examples=12, deadline=None, derandomize=True,
-                 suppress_health_check=[HealthCheck.too_slow])
+FAST = settings(
+    max_examples=60, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow]
+)
+GAMES = settings(
+    max_examples=12, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow]
+)
 
 angles = st.floats(-np.pi, np.pi, allow_nan=False)
 elevations = st.floats(0.0, np.pi / 2, allow_nan=False)
@@ -73,7 +75,8 @@ def test_solver_is_the_global_max_over_the_visible_arc(psi_d, phi_d, rho, psi_a,
     theta = float(wrap_angle(azimuth - psi_d))
     assert _angle_gap(theta, rel) <= half + 1e-9
     assert payoff == pytest.approx(
-        _payoff_reference(theta, psi_d, phi_d, r, psi_a, radius, nu), abs=NEAR_CIRCLE * radius)
+        _payoff_reference(theta, psi_d, phi_d, r, psi_a, radius, nu), abs=NEAR_CIRCLE * radius
+    )
 
 
 def test_solver_looks_past_a_zero_slope_at_the_radial_point():
@@ -112,8 +115,9 @@ def test_mirror_symmetry(psi_d, phi_d, rho, psi_a, radius, nu):
 
 
 @FAST
-@given(psi_d=angles, phi_d=elevations, rho=rhos, psi_a=angles, radius=radii,
-       scale=st.floats(0.1, 10.0))
+@given(
+    psi_d=angles, phi_d=elevations, rho=rhos, psi_a=angles, radius=radii, scale=st.floats(0.1, 10.0)
+)
 def test_payoffs_scale_with_the_radius_at_equal_speeds(psi_d, phi_d, rho, psi_a, radius, scale):
     intruder = rho * radius * np.array([np.cos(psi_a), np.sin(psi_a)])
     defender = np.array([psi_d, phi_d])
@@ -155,8 +159,9 @@ def test_game_invariants(n, m, seed, policy, strategy, family, nu):
     from perimeter_defense.scenarios import ScenarioConfig
 
     scenario = sample_scenario(n, m, seed=seed, config=ScenarioConfig(name=family))
-    config = GameConfig(intruder_speed=nu, intruder_strategy=strategy, t_max=3.0,
-                        dt=0.01 / max(nu, 1.0))
+    config = GameConfig(
+        intruder_speed=nu, intruder_strategy=strategy, t_max=3.0, dt=0.01 / max(nu, 1.0)
+    )
     game = Game(scenario, config, PerceptionConfig())
     pol = make_policy(policy)
     pol.reset(game, np.random.default_rng(seed))
@@ -252,8 +257,13 @@ def test_coincident_defenders_and_intruders_capture_one_to_one():
 
 
 def test_coincident_defenders_communicate():
-    obs = observe(np.zeros((1, 3, 2)), np.full((1, 2, 2), 2.0), 1.0, np.ones((1, 3), bool),
-                  np.ones((1, 2), bool))
+    obs = observe(
+        np.zeros((1, 3, 2)),
+        np.full((1, 2, 2), 2.0),
+        1.0,
+        np.ones((1, 3), bool),
+        np.ones((1, 2), bool),
+    )
     assert obs.adjacency[0].sum() == 6
     assert np.isfinite(obs.shift).all() and np.isfinite(obs.defender_features).all()
     np.testing.assert_array_equal(obs.defender_features[0][obs.neighbour_mask[0]], 0.0)
@@ -284,8 +294,9 @@ def test_empty_teams_and_single_agents(n, m, policy, strategy):
 @pytest.mark.parametrize("n, m", [(0, 4), (4, 0), (0, 0), (1, 1)])
 def test_perception_of_empty_teams(n, m):
     sc = sample_scenario(n, m, seed=0)
-    obs = observe(sc.defenders, sc.intruders, sc.radius, np.ones((1, n), bool),
-                  np.ones((1, m), bool))
+    obs = observe(
+        sc.defenders, sc.intruders, sc.radius, np.ones((1, n), bool), np.ones((1, m), bool)
+    )
     assert obs.candidates.shape == (1, n, 10)
     assert obs.shift.shape == (1, n, n)
     assert payoff_matrix(sc.defenders[0], sc.intruders[0], sc.radius).shape == (n, m)

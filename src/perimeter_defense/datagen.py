@@ -8,10 +8,10 @@ configuration of each part, its seed, counts and the sha256 of every shard. Shar
 part is a pure function of (configuration, ``i``), so an interrupted run resumes by writing the
 shards that are missing and ends with the very files an uninterrupted run writes.
 
-Parts:
-- ``initial``: states drawn from the scenario family (the paper's demonstrations);
-- ``rollout-<r>``: states visited by rolling out a policy (DAgger-style aggregation when that
-  policy is the learned one), each labelled by the expert. Every round ``r`` is a new part.
+Parts (one per team size ``N``; a dataset may mix sizes):
+- ``initial-n<N>``: states drawn from the scenario family (the paper's demonstrations);
+- ``rollout<r>-n<N>``: states visited by rolling out a policy (DAgger-style aggregation when
+  that policy is the learned one), each labelled by the expert. Every round ``r`` is a new part.
 """
 
 from __future__ import annotations
@@ -45,7 +45,7 @@ MANIFEST = "manifest.json"
 FORMAT = "perimeter-defense-demonstrations/1"
 SPLITS = ("train", "val", "test")
 #: Scenario seeds of a dataset lie above this offset, far from the small seeds used to evaluate.
-_SEED_OFFSET = 10**10
+_SEED_OFFSET = 10**17
 _PART_STRIDE = 10**8
 
 
@@ -81,7 +81,7 @@ class DatagenConfig:
     """Rollouts: keep one state every this many steps of each game."""
     replan_every: int = 5
     """Rollouts: the policy re-plans every this many steps (and at every event)."""
-    expert_sees: str = "candidates"
+    expert_sees: str = "all"
     """Pairs the labelling expert may match: `candidates` (each defender's perceived intruders,
     as the seed's section 3.4 builds its bipartite graph) or `all` (full information)."""
 
@@ -106,7 +106,8 @@ class DatagenConfig:
 
     @property
     def part(self) -> str:
-        return "initial" if self.rollout_policy is None else f"rollout-{self.round}"
+        kind = "initial" if self.rollout_policy is None else f"rollout{self.round}"
+        return f"{kind}-n{self.team_size}"
 
     @property
     def n_shards(self) -> int:
@@ -122,7 +123,8 @@ class DatagenConfig:
 
     def scenario_seed(self, index: int) -> int:
         """Seed of the first game of shard ``index``."""
-        part = 0 if self.rollout_policy is None else 1 + self.round
+        part = self.team_size if self.rollout_policy is None else (1 + self.round) * 10**4 \
+            + self.team_size
         return (_SEED_OFFSET * (1 + self.seed) + _PART_STRIDE * part
                 + index * self.shard_size * 4)
 

@@ -34,6 +34,25 @@ Rewards: a team reward, the same for every agent: ``capture_reward`` per capture
 and leaves ``agents``; when no intruder is left every agent terminates; at the horizon
 ``t_max`` the rest are truncated. One environment step is ``replan_every`` game steps, cut
 short by any capture or intrusion, exactly as :func:`~perimeter_defense.game.play` replans.
+
+Infos give each agent's communication ``neighbours`` (agent names), its current ``target``
+(intruder index, ``-1``) and the game ``time``. :meth:`PerimeterDefenseEnv.state` is the
+global state for centralised critics. :meth:`PerimeterDefenseEnv.expert_actions` is the
+centralised expert as an action oracle for imitation learning. ``render_mode="rgb_array"``
+returns the top view of :func:`~perimeter_defense.plotting.plot_top_view` as an
+``(H, W, 3)`` uint8 array; ``"human"`` shows it in a matplotlib window, and only warns when
+there is no display.
+
+Example::
+
+    from perimeter_defense.env import parallel_env
+
+    env = parallel_env(n_defenders=10)
+    observations, infos = env.reset(seed=0)
+    while env.agents:
+        actions = env.expert_actions()  # or a policy's, masked by obs["action_mask"]
+        observations, rewards, terminations, truncations, infos = env.step(actions)
+    print(env.result().summary())
 """
 
 from __future__ import annotations
@@ -61,9 +80,22 @@ _GAME_FIELDS = tuple(f.name for f in fields(GameConfig))
 _PERCEPTION_FIELDS = tuple(f.name for f in fields(PerceptionConfig))
 _SCENARIO_FIELDS = tuple(f.name for f in fields(ScenarioConfig) if f.name != "name")
 _OPTIONS = sorted(
-    ("n_defenders", "n_intruders", "scenario", "radius", "action_type", "capture_reward",
-     "intrusion_penalty", "render_mode", "max_cycles", "game_config", "perception_config")
-    + _GAME_FIELDS + _PERCEPTION_FIELDS + _SCENARIO_FIELDS
+    (
+        "n_defenders",
+        "n_intruders",
+        "scenario",
+        "radius",
+        "action_type",
+        "capture_reward",
+        "intrusion_penalty",
+        "render_mode",
+        "max_cycles",
+        "game_config",
+        "perception_config",
+    )
+    + _GAME_FIELDS
+    + _PERCEPTION_FIELDS
+    + _SCENARIO_FIELDS
 )
 
 
@@ -86,7 +118,7 @@ class PerimeterDefenseEnv(ParallelEnv):
             :class:`ScenarioConfig` by name. Anything else raises :class:`PerimeterDefenseError`.
     """
 
-    metadata = {
+    metadata: dict[str, Any] = {
         "name": "perimeter_defense_v0",
         "render_modes": ["rgb_array", "human"],
         "render_fps": 20,
@@ -118,13 +150,15 @@ class PerimeterDefenseEnv(ParallelEnv):
                 f"{', '.join(_OPTIONS)}"
             )
         self.n_defenders = _count("n_defenders", n_defenders)
-        self.n_intruders = self.n_defenders if n_intruders is None else _count(
-            "n_intruders", n_intruders)
+        self.n_intruders = (
+            self.n_defenders if n_intruders is None else _count("n_intruders", n_intruders)
+        )
         if isinstance(scenario, str):
             scenario = ScenarioConfig(name=scenario)
         if not isinstance(scenario, ScenarioConfig):
             raise PerimeterDefenseError(
-                f"scenario must be a family name or a ScenarioConfig; got {scenario!r}")
+                f"scenario must be a family name or a ScenarioConfig; got {scenario!r}"
+            )
         self.scenario_config = _replace("scenario", scenario, scenario_fields)
         if self.scenario_config.name not in SCENARIOS:
             raise PerimeterDefenseError(
@@ -132,18 +166,21 @@ class PerimeterDefenseEnv(ParallelEnv):
                 f"{', '.join(SCENARIOS)}"
             )
         self.game_config = _replace("game", game_config or GameConfig(), game_fields)
-        self.perception_config = _replace("perception", perception_config or PerceptionConfig(),
-                                          perception_fields)
-        if radius is not None and not (_is_number(radius) and math.isfinite(radius)
-                                       and radius > 0):
+        self.perception_config = _replace(
+            "perception", perception_config or PerceptionConfig(), perception_fields
+        )
+        if radius is not None and not (_is_number(radius) and math.isfinite(radius) and radius > 0):
             raise PerimeterDefenseError(f"radius must be a positive finite number; got {radius!r}")
         self.radius = radius
         if action_type not in ACTION_TYPES:
             raise PerimeterDefenseError(
-                f"unknown action_type {action_type!r}; choose one of {', '.join(ACTION_TYPES)}")
+                f"unknown action_type {action_type!r}; choose one of {', '.join(ACTION_TYPES)}"
+            )
         self.action_type = action_type
-        for name, value in (("capture_reward", capture_reward),
-                            ("intrusion_penalty", intrusion_penalty)):
+        for name, value in (
+            ("capture_reward", capture_reward),
+            ("intrusion_penalty", intrusion_penalty),
+        ):
             if not (_is_number(value) and math.isfinite(value)):
                 raise PerimeterDefenseError(f"{name} must be a finite number; got {value!r}")
         self.capture_reward = float(capture_reward)
@@ -252,8 +289,13 @@ class PerimeterDefenseEnv(ParallelEnv):
             if scenario.overrides:
                 config = _apply_overrides(config, scenario.overrides)
         else:
-            scenario = sample_scenario(self.n_defenders, self.n_intruders, seed=scenario_seed,
-                                       config=self.scenario_config, radius=self.radius)
+            scenario = sample_scenario(
+                self.n_defenders,
+                self.n_intruders,
+                seed=scenario_seed,
+                config=self.scenario_config,
+                radius=self.radius,
+            )
         self._game = Game(scenario, config, self.perception_config)
         self._targets = np.full(self.n_defenders, -1, dtype=np.int64)
         self._cycles = 0
@@ -267,8 +309,8 @@ class PerimeterDefenseEnv(ParallelEnv):
     def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
         """Advance the game by one decision step; ``actions`` maps live agents to actions.
 
-        A live agent missing from ``actions`` holds (discrete) or keeps heading to the base
-        point below it (continuous). Actions for agents that already left are ignored.
+        A live agent missing from ``actions`` holds (discrete) or heads down to the base point
+        below it (continuous, ``theta = 0``). Actions for agents that already left are ignored.
         """
         game = self._require_game()
         unknown = [a for a in actions if a not in self._index]
@@ -296,8 +338,9 @@ class PerimeterDefenseEnv(ParallelEnv):
             self._advance(lambda: self._heading_step(wrap_angle(azimuth)))
         self._cycles += 1
         captures, intrusions = self._tally()
-        reward = (self.capture_reward * (captures - before_captures)
-                  - self.intrusion_penalty * (intrusions - before_intrusions))
+        reward = self.capture_reward * (captures - before_captures) - self.intrusion_penalty * (
+            intrusions - before_intrusions
+        )
 
         over = bool(game.done[0])
         no_intruders = not game.intruder_alive[0].any()
@@ -332,8 +375,9 @@ class PerimeterDefenseEnv(ParallelEnv):
         hold = np.full((1, self.n_defenders), -1, dtype=np.int64)
         # the intruders move first, against the defenders' positions at the start of the step
         event = game.step(hold)
-        moved = _move_on_dome(game.defenders, azimuth[None], cfg.defender_speed * cfg.dt
-                              / game.radius)
+        moved = _move_on_dome(
+            game.defenders, azimuth[None], cfg.defender_speed * cfg.dt / game.radius
+        )
         moving = game.defender_alive & active[:, None]
         game.defenders = np.where(moving[..., None], moved, game.defenders)
         return event
@@ -358,15 +402,20 @@ class PerimeterDefenseEnv(ParallelEnv):
         if self.action_type == "discrete":
             candidates = game.observation().candidates[0]
             for agent, j in targets.items():
-                slots = np.flatnonzero(candidates[self._index[agent]] == j) if j >= 0 else []
-                actions[agent] = int(slots[0]) if len(slots) else self.hold_action
+                slots = np.flatnonzero(candidates[self._index[agent]] == j)
+                actions[agent] = int(slots[0]) if j >= 0 and len(slots) else self.hold_action
             return actions
         for agent, j in targets.items():
             theta = 0.0
             if j >= 0:
                 i = self._index[agent]
-                azimuth, _ = solve_pairs(game.defenders[0, i], game.intruders[0, j], game.radius,
-                                         game.config.speed_ratio, validate=False)
+                azimuth, _ = solve_pairs(
+                    game.defenders[0, i],
+                    game.intruders[0, j],
+                    game.radius,
+                    game.config.speed_ratio,
+                    validate=False,
+                )
                 theta = float(wrap_angle(azimuth - game.defenders[0, i, 0]))
             actions[agent] = np.array([theta], dtype=np.float32)
         return actions
@@ -446,7 +495,8 @@ class PerimeterDefenseEnv(ParallelEnv):
         value = np.asarray(action, dtype=float).reshape(-1)
         if value.size != 1 or not np.isfinite(value[0]):
             raise PerimeterDefenseError(
-                f"a continuous action must be one finite angle; got {action!r}")
+                f"a continuous action must be one finite angle; got {action!r}"
+            )
         return float(value[0])
 
     def _observations(self, agents: list[str]) -> dict[str, dict[str, np.ndarray]]:
@@ -480,27 +530,27 @@ class PerimeterDefenseEnv(ParallelEnv):
         }
 
     def _frame(self) -> np.ndarray:
-        from matplotlib.backends.backend_agg import FigureCanvasAgg
-        from matplotlib.figure import Figure
+        from .plotting import plot_top_view
 
         game = self._require_game()
         snapshot = game.snapshot(self._targets[None])
-        fig = Figure(figsize=(4.8, 4.8), dpi=100)
-        canvas = FigureCanvasAgg(fig)
-        ax = fig.add_subplot(1, 1, 1)
-        title = (f"t = {snapshot.time:.2f} s, {int(snapshot.defender_alive.sum())} defenders, "
-                 f"{int(snapshot.intruder_alive.sum())} intruders")
-        _draw_top_view(ax, snapshot, game.radius, self.scenario_config.arena_half_width, title)
-        canvas.draw()
-        return np.asarray(canvas.buffer_rgba())[..., :3].copy()
+        fig = plot_top_view(
+            snapshot, game.radius, extent=self.scenario_config.arena_half_width * game.radius
+        )
+        fig.set_dpi(80)
+        fig.canvas.draw()
+        return np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()  # type: ignore[attr-defined]
 
     def _show(self, frame: np.ndarray) -> None:
         import matplotlib
 
         if matplotlib.get_backend().lower() in ("agg", "pdf", "svg", "ps", "cairo", "template"):
             if not self._warned_display:
-                warnings.warn("render_mode='human' needs an interactive matplotlib backend and a "
-                              "display; no window is shown", stacklevel=3)
+                warnings.warn(
+                    "render_mode='human' needs an interactive matplotlib backend and a "
+                    "display; no window is shown",
+                    stacklevel=3,
+                )
                 self._warned_display = True
             return
         import matplotlib.pyplot as plt
@@ -517,28 +567,6 @@ class PerimeterDefenseEnv(ParallelEnv):
             if not self._warned_display:
                 warnings.warn(f"cannot show the environment: {exc}", stacklevel=3)
                 self._warned_display = True
-
-
-def _draw_top_view(ax, snapshot, radius: float, half_width: float, title: str) -> None:
-    """A plain top view: dome, defenders' ground projections, intruders, chase lines."""
-    from matplotlib.patches import Circle
-
-    ax.add_patch(Circle((0.0, 0.0), radius, fill=False, color="tab:blue", lw=1.5))
-    psi, phi = snapshot.defenders[:, 0], snapshot.defenders[:, 1]
-    ground = radius * np.cos(phi)[:, None] * np.stack([np.cos(psi), np.sin(psi)], axis=-1)
-    alive_d, alive_a = snapshot.defender_alive, snapshot.intruder_alive
-    for i, j in enumerate(snapshot.defender_targets):
-        if j >= 0 and alive_d[i] and alive_a[j]:
-            seg = np.stack([ground[i], snapshot.intruders[j]])
-            ax.plot(seg[:, 0], seg[:, 1], color="0.7", lw=0.8)
-    ax.scatter(ground[alive_d, 0], ground[alive_d, 1], c="tab:blue", s=18, label="defenders")
-    ax.scatter(snapshot.intruders[alive_a, 0], snapshot.intruders[alive_a, 1], c="tab:red",
-               marker="x", s=18, label="intruders")
-    limit = half_width * radius
-    ax.set_xlim(-limit, limit)
-    ax.set_ylim(-limit, limit)
-    ax.set_aspect("equal")
-    ax.set_title(title, fontsize=9)
 
 
 def _count(name: str, value: object) -> int:

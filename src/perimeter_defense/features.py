@@ -69,6 +69,29 @@ def candidate_payoffs(observation: Observation, payoffs: np.ndarray, radius: flo
     return np.where(observation.candidate_mask, gathered, 0.0).astype(np.float32)
 
 
+def local_candidate_payoffs(observation: Observation, defenders: np.ndarray,
+                            intruders: np.ndarray, radius: float,
+                            speed_ratio: float = 1.0) -> np.ndarray:
+    """What each defender computes on board: the payoff of its candidates alone, over ``R``.
+
+    Equal to :func:`candidate_payoffs` of the full payoff matrix, at ``F_A`` pairs per defender
+    instead of ``M``.
+
+    Shapes:
+        defenders ``(B, N, 2)``, intruders ``(B, M, 2)`` -> ``(B, N, F_A)`` float32.
+    """
+    from .geometry import solve_pairs
+
+    cand, mask = observation.candidates, observation.candidate_mask
+    out = np.zeros(cand.shape, dtype=np.float32)
+    b, i, k = np.nonzero(mask)
+    if b.size:
+        _, p = solve_pairs(defenders[b, i], intruders[b, cand[b, i, k]], radius, speed_ratio,
+                           validate=False)
+        out[b, i, k] = np.clip(p / radius, -PAYOFF_CLIP, PAYOFF_CLIP)
+    return out
+
+
 def intruder_block(observation: Observation, slot_payoffs: np.ndarray) -> np.ndarray:
     """The four stored intruder channels ``[psi_A - psi_D, phi_D, r / R, p* / R]``.
 
@@ -134,20 +157,27 @@ def learning_inputs(
     payoffs: np.ndarray | None,
     defender_alive: np.ndarray,
     config: FeatureConfig = FeatureConfig(),
+    slot_payoffs: np.ndarray | None = None,
 ) -> LearningInputs:
     """Network inputs from a perception.
 
     Args:
         observation: perception of every defender.
         radius: dome radius ``R``.
-        payoffs: ``(B, N, M)`` payoffs of every pair; needed only with ``config.payoff_feature``.
+        payoffs: ``(B, N, M)`` payoffs of every pair; with ``config.payoff_feature`` this or
+            ``slot_payoffs`` is needed.
         defender_alive: ``(B, N)``.
         config: which features.
+        slot_payoffs: ``(B, N, F_A)`` candidate payoffs over ``R`` (see
+            :func:`local_candidate_payoffs`), instead of ``payoffs``.
     """
     if config.payoff_feature:
-        if payoffs is None:
+        if slot_payoffs is not None:
+            slot_p = slot_payoffs
+        elif payoffs is None:
             raise PerimeterDefenseError("the payoff feature needs the payoffs")
-        slot_p = candidate_payoffs(observation, payoffs, radius)
+        else:
+            slot_p = candidate_payoffs(observation, payoffs, radius)
     else:
         slot_p = np.zeros(observation.candidates.shape, dtype=np.float32)
     x = assemble_inputs(intruder_block(observation, slot_p), observation.candidate_mask,

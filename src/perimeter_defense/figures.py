@@ -131,7 +131,8 @@ def plot_top_views(panels: Sequence[TopView], ncols: int | None = None,
     nrows = -(-len(panels) // ncols)
     fig = _figure((4.4 * ncols, 4.2 * nrows))
     axes = fig.subplots(nrows, ncols, squeeze=False).ravel()
-    handles, labels = [], []
+    handles: list[Any] = []
+    labels: list[str] = []
     for ax, panel in zip(axes, panels):
         plot_top_view(panel.snapshot, panel.radius, title=panel.title, ax=ax,
                       events=panel.events)
@@ -165,13 +166,13 @@ def top_view_of(cell, title: str | None = None, at_end: bool = True) -> TopView:
 
 
 def plot_sample_efficiency(rows: Sequence[dict[str, Any]], title: str | None = None) -> Figure:
-    """Fraction caught against team size, one curve per number of demonstrations
-    (seed Figure 8). Rows need a ``demonstrations`` field."""
+    """Fraction caught against team size, one curve per amount of training data (seed
+    Figure 8). Rows need a ``demonstrations`` field: the expert-labelled states trained on."""
     _require(rows, "sample efficiency")
     fig = _figure((5.6, 4.0))
     ax = fig.subplots()
     _draw_curves(ax, curves(rows, "team_size", "demonstrations"),
-                 lambda d: f"{d:,} demonstrations" if isinstance(d, (int, float)) else str(d))
+                 lambda d: f"{d:,} training states" if isinstance(d, (int, float)) else str(d))
     ax.set_xlabel("team size N")
     ax.set_title(title or "sample efficiency")
     return fig

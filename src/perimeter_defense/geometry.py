@@ -63,6 +63,42 @@ def _payoff_slope(theta: float, cos_phi: float, psi: float, rho: float, nu: floa
     return d_tau_d - d_tau_a
 
 
+@numba.njit(cache=True, inline="always")
+def _payoff_curvature(theta: float, cos_phi: float, psi: float, rho: float, nu: float) -> float:
+    # d2p/dtheta2, for Newton steps on the slope
+    u = cos_phi * math.cos(theta)
+    s2 = max(1.0 - u * u, 1e-300)
+    s = math.sqrt(s2)
+    sin_t = math.sin(theta)
+    dd_tau_d = cos_phi * math.cos(theta) / s - cos_phi * cos_phi * sin_t * sin_t * u / (s2 * s)
+    dist = math.sqrt(max(rho * rho + 1.0 - 2.0 * rho * math.cos(psi - theta), 1e-300))
+    d_dist = -rho * math.sin(psi - theta) / dist
+    dd_dist = (rho * math.cos(psi - theta) - d_dist * d_dist) / dist
+    return dd_tau_d - dd_dist / nu
+
+
+@numba.njit(cache=True)
+def _newton_root_of_slope(a: float, b: float, fa: float, fb: float, cos_phi, psi, rho, nu):
+    """Zero of the slope in ``[a, b]`` given ``fa > 0 > fb``: Newton steps kept inside a
+    shrinking bracket, bisection when a step would leave it."""
+    x = a + (b - a) * fa / (fa - fb)
+    last = math.inf
+    for _ in range(_ROOT_ITERS):
+        f = _payoff_slope(x, cos_phi, psi, rho, nu)
+        if abs(f) < _SLOPE_TOL or b - a < _ROOT_TOL:
+            break
+        if f > 0.0:
+            a = x
+        else:
+            b = x
+        # Newton while the slope shrinks fast; near a kink of tau_D it does not, so bisect
+        curvature = _payoff_curvature(x, cos_phi, psi, rho, nu)
+        step = x - f / curvature if curvature < 0.0 else a - 1.0
+        x = step if (a < step < b and abs(f) < 0.5 * last) else 0.5 * (a + b)
+        last = abs(f)
+    return x
+
+
 @numba.njit(cache=True)
 def _root_of_slope(a: float, b: float, fa: float, fb: float, cos_phi, psi, rho, nu) -> float:
     """Zero of the slope in ``[a, b]`` given ``fa > 0 > fb`` (Illinois regula falsi)."""
@@ -104,6 +140,43 @@ def _solve_relative(cos_phi: float, psi: float, rho: float, nu: float):
         theta, p = _solve_relative(cos_phi, -psi, rho, nu)
         return -theta, p
     half = math.acos(1.0 / rho)
+    if nu <= 1.0:
+        theta, p = _solve_unimodal(cos_phi, psi, rho, nu, half)
+    else:
+        theta, p = _solve_grid(cos_phi, psi, rho, nu)
+    if psi + half >= math.pi:
+        # the arc reaches the antipode: for a defender on the base circle tau_D has a kink at
+        # theta = pi (either way round), where the slope jumps and the root search crawls
+        p_pi = _payoff_at(math.pi, cos_phi, psi, rho, nu)
+        if p_pi > p:
+            return math.pi, p_pi
+    return theta, p
+
+
+@numba.njit(cache=True)
+def _solve_unimodal(cos_phi: float, psi: float, rho: float, nu: float, half: float):
+    """Fast path for ``nu <= 1``, where the payoff is unimodal on the far half-arc.
+
+    Measured, not proven: no second stationary point on a 2001-point grid over the far
+    half-arc in 10^6 random states with ``nu`` in [0.2, 1]; the tests compare this path with
+    the grid scan and a dense grid on random states.
+    """
+    lo = psi
+    hi = psi + half
+    f_lo = _payoff_slope(lo, cos_phi, psi, rho, nu)
+    if f_lo <= 0.0:
+        return lo, _payoff_at(lo, cos_phi, psi, rho, nu)
+    f_hi = _payoff_slope(hi, cos_phi, psi, rho, nu)
+    if f_hi >= 0.0:
+        return hi, _payoff_at(hi, cos_phi, psi, rho, nu)
+    theta = _newton_root_of_slope(lo, hi, f_lo, f_hi, cos_phi, psi, rho, nu)
+    return theta, _payoff_at(theta, cos_phi, psi, rho, nu)
+
+
+@numba.njit(cache=True)
+def _solve_grid(cos_phi: float, psi: float, rho: float, nu: float):  # noqa: D401
+    """General path: scan the far half-arc, then polish (any ``nu``); ``psi >= 0``, ``rho > 1``."""
+    half = math.acos(1.0 / rho)
     lo = psi
     step = half / (GRID_POINTS - 1)
     best_k = 0
@@ -113,14 +186,7 @@ def _solve_relative(cos_phi: float, psi: float, rho: float, nu: float):
         if p > best_p:
             best_p = p
             best_k = k
-    theta, p = _polish(lo, step, GRID_POINTS, best_k, best_p, cos_phi, psi, rho, nu)
-    if lo + half >= math.pi:
-        # the arc reaches the antipode: for a defender on the base circle tau_D has a kink at
-        # theta = pi (either way round), where the slope jumps and the root search crawls
-        p_pi = _payoff_at(math.pi, cos_phi, psi, rho, nu)
-        if p_pi > p:
-            return math.pi, p_pi
-    return theta, p
+    return _polish(lo, step, GRID_POINTS, best_k, best_p, cos_phi, psi, rho, nu)
 
 
 @numba.njit(cache=True)

@@ -15,7 +15,7 @@ import numpy as np
 import torch
 
 from .errors import PerimeterDefenseError
-from .features import FeatureConfig, learning_inputs
+from .features import FeatureConfig, learning_inputs, local_candidate_payoffs
 from .game import Game
 from .perception import PerceptionConfig, observe
 from .policies import Policy, register_policy
@@ -69,8 +69,12 @@ class LearnedPolicy(Policy):
         else:
             obs = observe(game.defenders, game.intruders, game.radius, game.defender_alive,
                           game.intruder_alive, perception)
-        payoffs = game.payoffs() if self.features.payoff_feature else None
-        inputs = learning_inputs(obs, game.radius, payoffs, game.defender_alive, self.features)
+        slot_p = None
+        if self.features.payoff_feature:  # each defender solves its own F_A pairs
+            slot_p = local_candidate_payoffs(obs, game.defenders, game.intruders, game.radius,
+                                             game.config.speed_ratio)
+        inputs = learning_inputs(obs, game.radius, None, game.defender_alive, self.features,
+                                 slot_payoffs=slot_p)
         mask = torch.from_numpy(inputs.candidate_mask)
         with torch.inference_mode():
             logits = self.model(torch.from_numpy(inputs.x), torch.from_numpy(inputs.shift), mask)

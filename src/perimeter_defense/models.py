@@ -159,7 +159,8 @@ def block_diagonal_shift(shifts: list[np.ndarray]) -> torch.Tensor:
                                       np.concatenate(cols or [np.zeros(0, int)])]),
                             dtype=torch.long)
     values = torch.as_tensor(np.concatenate(vals or [np.zeros(0)]), dtype=torch.float32)
-    return torch.sparse_coo_tensor(index, values, (offset, offset)).coalesce()
+    return torch.sparse_coo_tensor(index, values, (offset, offset),
+                                   check_invariants=True).coalesce()
 
 
 @dataclass

@@ -204,8 +204,12 @@ def _import_library(module: str, names: Sequence[str]):
 
 
 def _train_network(run: _Run, tag: str, samples: int, epochs: int, model: str,
-                   n_intruder_features: int = 10, max_train_samples: int | None = None) -> str:
-    """Generate (or reuse) a demonstration set and train one network; returns its checkpoint."""
+                   n_intruder_features: int = 10, max_train_samples: int | None = None
+                   ) -> tuple[str, int]:
+    """Generate (or reuse) a demonstration set and train one network.
+
+    Returns the best checkpoint and the number of training states it saw.
+    """
     datagen = _import_library("datagen", ("DatagenConfig", "generate"))
     training = _import_library("training", ("TrainConfig", "train"))
     data = run.out / "work" / f"data-{samples}-nf{n_intruder_features}"
@@ -217,7 +221,7 @@ def _train_network(run: _Run, tag: str, samples: int, epochs: int, model: str,
                             training.TrainConfig(model=model, epochs=epochs, seed=run.config.seed,
                                                  max_train_samples=max_train_samples),
                             progress=run.progress)
-    return str(result["best"])
+    return str(result["best"]), int(result["train_samples"])
 
 
 def _full_models(run: _Run) -> None:
@@ -225,8 +229,8 @@ def _full_models(run: _Run) -> None:
     cfg = run.config
     for model in ("gnn", "mlp"):
         if model in cfg.policies:
-            run.checkpoints[model] = _train_network(run, model, cfg.full_samples, cfg.full_epochs,
-                                                    model)
+            run.checkpoints[model], _ = _train_network(run, model, cfg.full_samples,
+                                                       cfg.full_epochs, model)
     run.timings["retrain"] = time.perf_counter() - start
 
 
@@ -273,21 +277,21 @@ def _radius_rows(run: _Run) -> list[dict[str, Any]]:
 def _study_rows(run: _Run) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     """Rows of the sample-efficiency and intruders-sensed studies (gnn networks trained here)."""
     cfg = run.config
-    samples = cfg.study_samples if cfg.mode == "quick" else max(cfg.study_samples,
-                                                                max(cfg.demonstrations) * 2)
+    # the generator keeps 60% of the states for training: enough for the largest count
+    samples = max(cfg.study_samples, math.ceil(max(cfg.demonstrations) / 0.6) + 1)
     start = time.perf_counter()
     demo_rows: list[dict[str, Any]] = []
     sensed_rows: list[dict[str, Any]] = []
     for count in cfg.demonstrations:
-        ckpt = _train_network(run, f"gnn-demos-{count}", samples, cfg.study_epochs, "gnn",
-                              max_train_samples=count)
+        ckpt, used = _train_network(run, f"gnn-demos-{count}", samples, cfg.study_epochs,
+                                    "gnn", max_train_samples=count)
         rows = _sweep(run, f"demos-{count}", EvaluationConfig(
             policies=("gnn",), sizes=cfg.study_sizes, trials=cfg.study_trials, seed=cfg.seed,
             checkpoints={"gnn": ckpt}))
-        demo_rows += [{**r, "demonstrations": count} for r in rows]
+        demo_rows += [{**r, "demonstrations": used} for r in rows]
     for k in cfg.sensed:
-        ckpt = _train_network(run, f"gnn-nf{k}", samples, cfg.study_epochs, "gnn",
-                              n_intruder_features=k)
+        ckpt, _ = _train_network(run, f"gnn-nf{k}", samples, cfg.study_epochs, "gnn",
+                                 n_intruder_features=k)
         rows = _sweep(run, f"sensed-{k}", EvaluationConfig(
             policies=("gnn",), sizes=cfg.study_sizes, trials=cfg.study_trials, seed=cfg.seed,
             n_intruder_features=k, checkpoints={"gnn": ckpt}))
@@ -314,13 +318,6 @@ def _expert_scale(run: _Run) -> tuple[float, int]:
 # claims
 
 
-def _frac(acc, policy: str, n: int) -> float | None:
-    for a in acc:
-        if a.policy == policy and a.team_size == n:
-            return a.fraction_mean
-    return None
-
-
 def _ratios(comp, other: str, sizes) -> dict[int, float]:
     return {c.team_size: c.ratio for c in comp if c.other == other and c.team_size in sizes}
 
@@ -342,7 +339,7 @@ def check_claims(run_rows: dict[str, list[dict[str, Any]]], unavailable: dict[st
         expert_step: ``(N, seconds, assigned)`` of one expert planning step.
     """
     main = run_rows.get("main", [])
-    acc = accuracies(main) if main else []
+    frac = {(a.policy, a.team_size): a.fraction_mean for a in accuracies(main)} if main else {}
     comp = comparisons(main, "gnn") if main else []
     policies = {r["policy"] for r in main}
     sizes = sorted({int(r["team_size"]) for r in main})
@@ -379,17 +376,18 @@ def check_claims(run_rows: dict[str, list[dict[str, Any]]], unavailable: dict[st
             r = _ratios(comp, other, sizes)
             ok &= bool(r) and all(v > 1.0 for v in r.values())
             parts.append(f"gnn / {other}: {_fmt_map(r)}")
+        # with a baseline missing, one loss still refutes the claim; wins alone cannot confirm it
         status = ("holds" if ok else "does not hold") if not why else \
             ("does not hold" if not ok else "not checked")
         claims.append(Claim(text, status, "; ".join(parts) + (f" ({why})" if why else "")))
     # 3. gnn flat over N
     text = "gnn's fraction caught stays flat as N grows (trained at N = 10)"
     why = missing("gnn")
-    if why or 10 not in sizes or not large:
+    if why or ("gnn", 10) not in frac or not large:
         claims.append(Claim(text, "not checked", why or "needs N = 10 and N > 10 in the sweep"))
     else:
-        base = _frac(acc, "gnn", 10)
-        fr = {n: _frac(acc, "gnn", n) for n in large}
+        base = frac[("gnn", 10)]
+        fr = {n: frac[("gnn", n)] for n in large if ("gnn", n) in frac}
         worst = max(abs(v - base) for v in fr.values())
         claims.append(Claim(text, "holds" if worst <= 0.10 else "does not hold",
                             f"at N = 10: {base:.2f}; at N > 10: {_fmt_map(fr)}; largest gap "
@@ -397,11 +395,11 @@ def check_claims(run_rows: dict[str, list[dict[str, Any]]], unavailable: dict[st
     # 4. mlp below random past N = 40
     text = "mlp falls below random past N = 40"
     why = missing("mlp", "random")
-    beyond = [n for n in sizes if n > 40]
+    beyond = [n for n in sizes if n > 40 and ("mlp", n) in frac and ("random", n) in frac]
     if why or not beyond:
         claims.append(Claim(text, "not checked", why or "no N > 40 in the sweep"))
     else:
-        pairs = {n: (_frac(acc, "mlp", n), _frac(acc, "random", n)) for n in beyond}
+        pairs = {n: (frac[("mlp", n)], frac[("random", n)]) for n in beyond}
         ok = all(m < r for m, r in pairs.values())
         claims.append(Claim(text, "holds" if ok else "does not hold", ", ".join(
             f"N = {n}: mlp {m:.2f} vs random {r:.2f}" for n, (m, r) in pairs.items())))

@@ -203,8 +203,9 @@ def accuracy_tables(rows: Sequence[dict[str, Any]], reference: str = "gnn") -> l
         lines: list[TableRow] = []
         for policy in sorted({a.policy for a in acc}, key=_policy_key):
             entries = {a.team_size: a for a in acc if a.policy == policy and a.team_size in sizes}
-            paper = ({n: PAPER_FRACTION["gnn"].get(n) for n in sizes} if policy == "gnn"
-                     else {n: None for n in sizes})
+            paper: dict[int, float | None] = {
+                n: PAPER_FRACTION["gnn"].get(n) if policy == "gnn" else None for n in sizes
+            }
             lines.append(TableRow(
                 f"Absolute accuracy ({policy} vs. N)", "absolute", policy, None,
                 {n: e.absolute_mean for n, e in entries.items()},

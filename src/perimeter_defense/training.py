@@ -96,31 +96,51 @@ class Tensors:
 
 
 def load_tensors(folder: str | os.PathLike, split: str, features: FeatureConfig,
-                 limit: int | None = None) -> Tensors:
-    """Learning inputs of one split of a dataset (every shard, all parts), padded to one ``N``."""
+                 limit: int | None = None) -> list[Tensors]:
+    """Learning inputs of one split of a dataset (every shard, all parts), one group per team
+    size so that no batch is padded.
+
+    Args:
+        limit: keep at most this many states in all (the first ones of each group, in
+            proportion to the group's size).
+    """
     shards = load_split(folder, split)
     if not shards:
         raise PerimeterDefenseError(f"dataset {str(folder)!r} has no shards")
-    n = max(s["alive"].shape[1] for s in shards)
-    xs, shifts, masks, labels = [], [], [], []
+    groups: dict[int, list[tuple]] = {}
     for s in shards:
-        k = s["alive"].shape[1]
         x = assemble_inputs(s["intruders"], s["candidate_mask"], s["neighbours"],
                             s["neighbour_mask"], features)
         sh = shift_from_neighbours(s["neighbour_index"].astype(np.int64), s["neighbour_mask"])
-        pad = n - k
-        xs.append(np.pad(x, ((0, 0), (0, pad), (0, 0))))
-        shifts.append(np.pad(sh, ((0, 0), (0, pad), (0, pad))))
-        masks.append(np.pad(s["candidate_mask"], ((0, 0), (0, pad), (0, 0))))
-        labels.append(np.pad(s["label"].astype(np.int64), ((0, 0), (0, pad)),
-                             constant_values=-1))
-    t = Tensors(*(torch.from_numpy(np.concatenate(a)) for a in (xs, shifts, masks, labels)))
-    if limit is not None:
-        t = Tensors(t.x[:limit], t.shift[:limit], t.mask[:limit], t.label[:limit])
-    return t
+        groups.setdefault(s["alive"].shape[1], []).append(
+            (x, sh, s["candidate_mask"], s["label"].astype(np.int64)))
+    out = []
+    total = sum(sum(len(g[0]) for g in parts) for parts in groups.values())
+    for n in sorted(groups):
+        t = Tensors(*(torch.from_numpy(np.concatenate([g[i] for g in groups[n]]))
+                      for i in range(4)))
+        if limit is not None and total:
+            k = int(round(limit * len(t) / total))
+            t = Tensors(t.x[:k], t.shift[:k], t.mask[:k], t.label[:k])
+        out.append(t)
+    return out
 
 
-def _dataset_perception(folder: str | os.PathLike) -> tuple[PerceptionConfig, int]:
+def _batches(groups: list[Tensors], batch_size: int,
+             generator: torch.Generator | None) -> list[Tensors]:
+    """Batches of ``batch_size`` states of one team size each; shuffled when a generator is given."""
+    pieces = []
+    for gi, g in enumerate(groups):
+        order = (torch.randperm(len(g), generator=generator) if generator is not None
+                 else torch.arange(len(g)))
+        pieces += [(gi, order[i:i + batch_size]) for i in range(0, len(g), batch_size)]
+    if generator is not None:
+        pieces = [pieces[i] for i in torch.randperm(len(pieces), generator=generator).tolist()]
+    return [Tensors(groups[gi].x[idx], groups[gi].shift[idx], groups[gi].mask[idx],
+                    groups[gi].label[idx]) for gi, idx in pieces]
+
+
+def _dataset_perception(folder: str | os.PathLike) -> tuple[PerceptionConfig, list[int]]:
     manifest = read_manifest(folder)
     if not manifest["parts"]:
         raise PerimeterDefenseError(f"dataset {str(folder)!r} is empty; run generate first")
@@ -135,7 +155,7 @@ def _dataset_perception(folder: str | os.PathLike) -> tuple[PerceptionConfig, in
     return (PerceptionConfig(n_intruder_features=first["n_intruder_features"],
                              n_defender_features=first["n_defender_features"],
                              communication_range=first["communication_range"]),
-            first["team_size"])
+            sorted({c["team_size"] for c in configs}))
 
 
 def _perception_dict(p: PerceptionConfig) -> dict:
@@ -158,16 +178,14 @@ def _loss_and_hits(model: DecisionNetwork, batch: Tensors) -> tuple[torch.Tensor
     return loss, hits, int(keep.sum())
 
 
-def evaluate_accuracy(model: DecisionNetwork, data: Tensors, batch_size: int = 512
+def evaluate_accuracy(model: DecisionNetwork, data: list[Tensors], batch_size: int = 512
                       ) -> tuple[float, float]:
     """``(mean loss, accuracy)`` over the labelled defenders of ``data``."""
     model.eval()
     total_loss, hits, count = 0.0, 0, 0
     with torch.inference_mode():
-        for start in range(0, len(data), batch_size):
-            sl = slice(start, start + batch_size)
-            loss, h, c = _loss_and_hits(model, Tensors(data.x[sl], data.shift[sl],
-                                                       data.mask[sl], data.label[sl]))
+        for batch in _batches(data, batch_size, None):
+            loss, h, c = _loss_and_hits(model, batch)
             total_loss += float(loss) * c
             hits += h
             count += c
@@ -220,7 +238,7 @@ def load_checkpoint(path: str | os.PathLike) -> tuple[DecisionNetwork, dict]:
 
 
 def _config_for(data: str | os.PathLike, config: TrainConfig):
-    perception, team_size = _dataset_perception(data)
+    perception, team_sizes = _dataset_perception(data)
     features = FeatureConfig(payoff_feature=config.payoff_feature)
     model_config = ModelConfig(
         kind=config.model,
@@ -229,7 +247,7 @@ def _config_for(data: str | os.PathLike, config: TrainConfig):
         n_candidates=perception.n_intruder_features,
         hops=config.hops,
     )
-    return perception, team_size, features, model_config
+    return perception, team_sizes, features, model_config
 
 
 def train(
@@ -249,7 +267,7 @@ def train(
         progress: show progress bars.
     """
     out = Path(out)
-    perception, team_size, features, model_config = _config_for(data, config)
+    perception, team_sizes, features, model_config = _config_for(data, config)
     manifest_sha = sha256_file(Path(data) / "manifest.json")
     torch.manual_seed(config.seed)
     model = build_model(model_config)
@@ -276,7 +294,8 @@ def train(
         start_epoch, best, metrics = saved["epoch"], saved["best_val_accuracy"], saved["metrics"]
     train_data = load_tensors(data, "train", features, config.max_train_samples)
     val_data = load_tensors(data, "val", features)
-    if len(train_data) == 0:
+    n_train, n_val = sum(map(len, train_data)), sum(map(len, val_data))
+    if n_train == 0:
         raise PerimeterDefenseError(f"dataset {str(data)!r} has an empty training split")
     meta = {
         "format": CHECKPOINT_FORMAT,
@@ -284,10 +303,10 @@ def train(
         "feature_config": asdict(features),
         "perception": _perception_dict(perception),
         "train_config": asdict(config),
-        "team_size": team_size,
+        "team_sizes": team_sizes,
         "data": str(data),
         "data_sha256": manifest_sha,
-        "train_samples": len(train_data),
+        "train_samples": n_train,
     }
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "config.json", json.dumps(meta, indent=1, default=str) + "\n")
@@ -301,19 +320,15 @@ def train(
     for epoch in epochs:
         t0 = time.time()
         model.train()
-        order = torch.randperm(len(train_data),
-                               generator=torch.Generator().manual_seed(config.seed * 100003 + epoch))
+        generator = torch.Generator().manual_seed(config.seed * 100003 + epoch)
         lr = optimizer.param_groups[0]["lr"]
         total_loss, hits, count = 0.0, 0, 0
-        for start in range(0, len(train_data), config.batch_size):
-            idx = order[start:start + config.batch_size]
-            batch = Tensors(train_data.x[idx], train_data.shift[idx], train_data.mask[idx],
-                            train_data.label[idx])
+        for batch in _batches(train_data, config.batch_size, generator):
             loss, h, c = _loss_and_hits(model, batch)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
-            total_loss += float(loss) * c
+            total_loss += float(loss.detach()) * c
             hits += h
             count += c
         scheduler.step()
@@ -343,7 +358,7 @@ def train(
         writer.close()
     return {"run": str(out), "best": str(out / "best.pt"), "last": str(out / "last.pt"),
             "best_val_accuracy": best, "epochs": len(metrics),
-            "train_samples": len(train_data), "val_samples": len(val_data),
+            "train_samples": n_train, "val_samples": n_val,
             "metrics": metrics}
 
 
@@ -369,7 +384,7 @@ def export_checkpoint(source: str | os.PathLike, target: str | os.PathLike) -> N
     ``target``: the small file a package ships."""
     _, data = load_checkpoint(source)
     keep = {k: data[k] for k in ("format", "model_config", "feature_config", "perception",
-                                 "train_config", "team_size", "train_samples", "epoch")
+                                 "train_config", "team_sizes", "train_samples", "epoch")
             if k in data}
     keep["state_dict"] = data["state_dict"]
     keep["val_accuracy"] = data.get("val_accuracy", data.get("best_val_accuracy"))

@@ -1,0 +1,109 @@
+import csv
+
+import pytest
+import torch
+
+from perimeter_defense.datagen import DatagenConfig, generate
+from perimeter_defense.errors import PerimeterDefenseError
+from perimeter_defense.training import TrainConfig, export_checkpoint, load_checkpoint, train
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("data")
+    generate(DatagenConfig(samples=120, shard_size=60, team_size=5), folder)
+    generate(DatagenConfig(samples=40, shard_size=40, team_size=8), folder)  # a second size
+    return folder
+
+
+def test_training_logs_and_checkpoints(dataset, tmp_path):
+    result = train(dataset, tmp_path / "run", TrainConfig(epochs=2, batch_size=16))
+    rows = list(csv.DictReader(open(tmp_path / "run" / "metrics.csv")))
+    assert [int(r["epoch"]) for r in rows] == [1, 2]
+    assert all(0 <= float(r["val_accuracy"]) <= 1 for r in rows)
+    assert float(rows[1]["lr"]) < float(rows[0]["lr"])  # cosine schedule
+    model, meta = load_checkpoint(result["best"])
+    assert meta["model_config"]["kind"] == "gnn" and meta["team_sizes"] == [5, 8]
+    raw = torch.load(result["last"], weights_only=True)
+    assert raw["train_config"]["beta1"] == 0.5
+
+
+def test_resume_of_a_finished_run_changes_nothing(dataset, tmp_path):
+    config = TrainConfig(model="mlp", epochs=2, batch_size=16, seed=4)
+    first = train(dataset, tmp_path / "run", config)
+    before = torch.load(tmp_path / "run" / "last.pt", weights_only=True)["state_dict"]
+    again = train(dataset, tmp_path / "run", config, resume=True)
+    after = torch.load(tmp_path / "run" / "last.pt", weights_only=True)["state_dict"]
+    assert again["metrics"] == first["metrics"]
+    for key in before:
+        torch.testing.assert_close(before[key], after[key])
+
+
+def test_resume_from_a_middle_epoch_matches_an_uninterrupted_run(dataset, tmp_path):
+    config = TrainConfig(epochs=3, batch_size=16, seed=2)
+    train(dataset, tmp_path / "full", config)
+
+    class Stop(Exception):
+        pass
+
+    import perimeter_defense.training as training
+
+    original = training._write_metrics
+    calls = []
+
+    def stop_after_two(path, metrics):
+        original(path, metrics)
+        calls.append(len(metrics))
+        if len(metrics) == 2:
+            raise Stop
+
+    training._write_metrics = stop_after_two
+    try:
+        with pytest.raises(Stop):
+            train(dataset, tmp_path / "cut", config)
+    finally:
+        training._write_metrics = original
+    assert torch.load(tmp_path / "cut" / "last.pt", weights_only=True)["epoch"] == 2
+    result = train(dataset, tmp_path / "cut", config, resume=True)
+    assert [m["epoch"] for m in result["metrics"]] == [1, 2, 3]
+    a = torch.load(tmp_path / "full" / "last.pt", weights_only=True)["state_dict"]
+    b = torch.load(tmp_path / "cut" / "last.pt", weights_only=True)["state_dict"]
+    for key in a:
+        torch.testing.assert_close(a[key], b[key])
+
+
+def test_resume_needs_the_same_recipe(dataset, tmp_path):
+    train(dataset, tmp_path / "run", TrainConfig(epochs=1, batch_size=16))
+    with pytest.raises(PerimeterDefenseError, match="trained with"):
+        train(dataset, tmp_path / "run", TrainConfig(epochs=1, batch_size=32), resume=True)
+    with pytest.raises(PerimeterDefenseError, match="does not exist"):
+        train(dataset, tmp_path / "other", TrainConfig(epochs=1), resume=True)
+
+
+def test_corrupt_or_mismatched_checkpoint_is_a_clear_error(dataset, tmp_path):
+    result = train(dataset, tmp_path / "run", TrainConfig(epochs=1, batch_size=16))
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(open(result["best"], "rb").read()[:200])
+    with pytest.raises(PerimeterDefenseError, match="corrupt"):
+        load_checkpoint(bad)
+    data = torch.load(result["best"], weights_only=True)
+    data["model_config"]["hops"] = 1  # weights no longer fit
+    torch.save(data, tmp_path / "mismatch.pt")
+    with pytest.raises(PerimeterDefenseError, match="does not match"):
+        load_checkpoint(tmp_path / "mismatch.pt")
+    torch.save({"weights": torch.zeros(2)}, tmp_path / "foreign.pt")
+    with pytest.raises(PerimeterDefenseError, match="not a perimeter-defense checkpoint"):
+        load_checkpoint(tmp_path / "foreign.pt")
+    with pytest.raises(PerimeterDefenseError, match="does not exist"):
+        load_checkpoint(tmp_path / "missing.pt")
+    export_checkpoint(result["last"], tmp_path / "small.pt")
+    small = torch.load(tmp_path / "small.pt", weights_only=True)
+    assert "optimizer" not in small
+    load_checkpoint(tmp_path / "small.pt")
+
+
+def test_bad_recipe_is_an_error():
+    with pytest.raises(PerimeterDefenseError):
+        TrainConfig(model="transformer")
+    with pytest.raises(PerimeterDefenseError):
+        TrainConfig(epochs=0)
