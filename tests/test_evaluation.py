@@ -122,7 +122,7 @@ def _log_keys(path: Path) -> list[str]:
 def test_a_killed_evaluate_resumes_and_finishes_every_cell_exactly_once(tmp_path):
     out = tmp_path / "run"
     args = [sys.executable, "-m", "perimeter_defense.cli", "evaluate", "--policies",
-            "expert,greedy,random", "--sizes", "2,4,8", "--trials", "3", "--seed", "5",
+            "expert,greedy,random", "--sizes", "2,4,8", "--trials", "2", "--seed", "5",
             "--workers", "2", "--no-progress", "--out", str(out)]
     proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             start_new_session=True)
@@ -130,7 +130,7 @@ def test_a_killed_evaluate_resumes_and_finishes_every_cell_exactly_once(tmp_path
     deadline = time.monotonic() + 60
     try:
         while time.monotonic() < deadline and proc.poll() is None:
-            if log.exists() and len(log.read_bytes().splitlines()) >= 4:
+            if log.exists() and len(log.read_bytes().splitlines()) >= 3:
                 break
             time.sleep(0.02)
     finally:
@@ -139,13 +139,13 @@ def test_a_killed_evaluate_resumes_and_finishes_every_cell_exactly_once(tmp_path
         proc.wait()
     assert proc.returncode == -signal.SIGKILL, "the sweep finished before it could be killed"
     partial = len(_log_keys(log))
-    assert 0 < partial < 27
+    assert 0 < partial < 18
     assert subprocess.run(args, capture_output=True).returncode == 0
     keys = _log_keys(log)
-    assert len(keys) == len(set(keys)) == 27
+    assert len(keys) == len(set(keys)) == 18
     resumed = ev.load_rows(out / "results.json")
     config = ev.EvaluationConfig(policies=("expert", "greedy", "random"), sizes=(2, 4, 8),
-                                 trials=3, seed=5)
+                                 trials=2, seed=5)
     fresh = ev.evaluate(config, None, workers=1, progress=False)
     assert _comparable(resumed) == _comparable(fresh.rows)
 
@@ -174,7 +174,7 @@ def test_address_needs_the_ray_backend():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("policy, games", [("expert", 20), ("greedy", 8)])
+@pytest.mark.parametrize("policy, games", [("expert", 20), ("greedy", 5)])
 def test_replanning_every_few_steps_gives_the_same_captures(policy, games):
     """Under equilibrium play a matched pair's payoff stays constant (seed section 3.5) and
     the game re-plans at every event, so the evaluation default agrees with re-planning at

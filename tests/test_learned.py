@@ -72,3 +72,13 @@ def test_policy_uses_its_own_sensing_when_the_game_senses_differently():
     game = Game(sample_scenario(8, seed=2), perception=PerceptionConfig(n_intruder_features=3))
     targets = make_policy("gnn").act(game)
     assert targets.shape == (1, 8) and (targets < 8).all()
+
+
+def test_catchable_only_never_chases_a_lost_pair():
+    game = Game(sample_scenario(12, seed=4, games=3))
+    targets = make_policy("gnn", catchable="only").act(game)
+    p = game.payoffs()
+    b, i = np.nonzero(targets >= 0)
+    assert (p[b, i, targets[b, i]] < 0).all()
+    with pytest.raises(PerimeterDefenseError):
+        make_policy("gnn", catchable="sometimes")

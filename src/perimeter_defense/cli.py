@@ -416,6 +416,9 @@ def _add_generate(sub: argparse._SubParsersAction) -> None:
                    help="N_A^f, intruders sensed per defender (default: 10)")
     p.add_argument("--speed-ratio", type=_finite_float, default=1.0,
                    help="nu = v_A / v_D (default: 1)")
+    p.add_argument("--expert-sees", choices=("all", "candidates"), default="all",
+                   help="pairs the labelling expert may match: all (full information) or each "
+                        "defender's candidates (default: all)")
     d = p.add_argument_group("aggregation (DAgger-style)")
     d.add_argument("--dagger-policy", default=None,
                    help="record the states visited by this policy's games instead of initial "
@@ -443,6 +446,7 @@ def _run_generate(args: argparse.Namespace) -> int:
         n_intruder_features=args.n_intruder_features, speed_ratio=args.speed_ratio,
         rollout_policy=args.dagger_policy, rollout_checkpoint=args.dagger_checkpoint,
         round=args.dagger_round if args.dagger_policy else 0, record_every=args.record_every,
+        expert_sees=args.expert_sees,
     )
     part = generate(config, args.out, workers=args.workers or os.cpu_count() or 1,
                     progress=not args.no_progress and sys.stderr.isatty())

@@ -89,7 +89,8 @@ class DatagenConfig:
         for name in ("samples", "team_size", "shard_size", "record_every", "replan_every",
                      "n_intruder_features"):
             if getattr(self, name) < 1:
-                raise PerimeterDefenseError(f"{name} must be at least 1; got {getattr(self, name)!r}")
+                raise PerimeterDefenseError(
+                    f"{name} must be at least 1; got {getattr(self, name)!r}")
         if self.seed < 0 or self.round < 0:
             raise PerimeterDefenseError(f"seed and round must be non-negative; got {self.seed}, "
                                         f"{self.round}")
@@ -102,7 +103,8 @@ class DatagenConfig:
                 f"expert_sees must be candidates or all; got {self.expert_sees!r}"
             )
         if self.rollout_policy is None and self.round != 0:
-            raise PerimeterDefenseError("round applies to rollout parts only (give a rollout policy)")
+            raise PerimeterDefenseError(
+                "round applies to rollout parts only; give a rollout policy")
 
     @property
     def part(self) -> str:
@@ -420,3 +422,23 @@ def load_split(folder: str | os.PathLike, split: str, verify: bool = True) -> li
             except (OSError, ValueError, KeyError) as exc:
                 raise PerimeterDefenseError(f"cannot read shard {str(path)!r}: {exc}") from None
     return out
+
+
+def throughput(samples: int = 4000, team_size: int = 10, workers: int = 1,
+               seed: int = 0) -> dict[str, float]:
+    """Demonstrations per second of :func:`generate` (initial states), for the benchmark.
+
+    Writes into a temporary folder that is removed afterwards.
+    """
+    import tempfile
+    import time
+
+    config = DatagenConfig(samples=samples, team_size=team_size, seed=seed,
+                           shard_size=max(1, -(-samples // max(workers, 1))))
+    with tempfile.TemporaryDirectory() as folder:
+        t0 = time.perf_counter()
+        part = generate(config, folder, workers=workers)
+        seconds = time.perf_counter() - t0
+    demos = part["totals"]["labelled"]
+    return {"states": float(samples), "demonstrations": float(demos), "seconds": seconds,
+            "demonstrations_per_s": demos / seconds, "states_per_s": samples / seconds}

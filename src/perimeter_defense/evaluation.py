@@ -12,6 +12,7 @@ so comparisons between policies are paired (GAME.md section 4).
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
@@ -19,7 +20,7 @@ import math
 import os
 import sys
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -231,8 +232,28 @@ def play_cell(cell: Cell, record: bool = False, record_every: int = 5):
     scenario = sample_scenario(cell.team_size, cell.n_intruders, seed=cell.seed,
                                config=scenario_config, radius=cell.radius)
     policy = make_policy(cell.policy, **_policy_options(cell))
-    return play(scenario, policy, game_config, perception, seed=cell.seed, record=record,
-                record_every=record_every)
+    with _one_torch_thread():
+        return play(scenario, policy, game_config, perception, seed=cell.seed, record=record,
+                    record_every=record_every)
+
+
+@contextlib.contextmanager
+def _one_torch_thread() -> Iterator[None]:
+    """Run the learned networks on one thread, restoring the setting afterwards.
+
+    Their layers are tiny (N x 128): on two shared cores a second thread only adds contention
+    (measured: a 100-vs-100 gnn game 7x slower with two threads on a loaded machine).
+    """
+    torch = sys.modules.get("torch")
+    if torch is None:
+        yield
+        return
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
 
 
 def run_cell(cell: Cell) -> dict[str, Any]:
@@ -489,7 +510,7 @@ class EvaluationResult:
 
 
 def evaluate(
-    config: EvaluationConfig,
+    config: EvaluationConfig | Sequence[EvaluationConfig],
     out: str | os.PathLike | None = None,
     backend: str = "local",
     workers: int | None = None,
@@ -499,23 +520,50 @@ def evaluate(
     """Run a sweep, resuming from ``out/results.jsonl``, and write its tables of rows.
 
     Writes ``results.csv``, ``results.json`` (one row per game, table order) and
-    ``config.json`` (the resolved configuration) into ``out``, each atomically.
+    ``config.json`` (the resolved configuration) into ``out``, each atomically. Several
+    configurations (a radius sweep, say) run as one pool of cells, rows in the order given.
     """
     start = time.perf_counter()
-    check_config(config)
+    configs = [config] if isinstance(config, EvaluationConfig) else list(config)
+    if not configs:
+        raise PerimeterDefenseError("no sweep configuration given")
+    for c in configs:
+        check_config(c)
     if backend == "ray":
         import_ray()
-    cells = make_cells(config)
-    log = ResultsLog(Path(out) / RESULTS_LOG) if out is not None else None
+    cells = [cell for c in configs for cell in make_cells(c)]
     out_path = Path(out) if out is not None else None
     if out_path is not None:
-        write_config(config, out_path, backend=backend, workers=workers, address=address)
+        write_config(configs, out_path, backend=backend, workers=workers, address=address)
+    rows, computed = run_cells(cells, out_path / RESULTS_LOG if out_path else None,
+                               backend=backend, workers=workers, address=address,
+                               progress=progress)
+    if out_path is not None:
+        write_rows(rows, out_path)
+    return EvaluationResult(rows, computed, time.perf_counter() - start, out_path)
+
+
+def run_cells(
+    cells: Sequence[Cell],
+    log_path: str | os.PathLike | None = None,
+    backend: str = "local",
+    workers: int | None = None,
+    address: str | None = None,
+    progress: bool = True,
+) -> tuple[list[dict[str, Any]], int]:
+    """Play every cell not yet in the results log, biggest first; rows in the order of ``cells``.
+
+    Returns the rows and how many cells were played by this call.
+    """
+    log = ResultsLog(log_path) if log_path is not None else None
     rows: dict[str, dict[str, Any]] = {}
     todo: list[Cell] = []
+    queued: set[str] = set()
     for cell in cells:
         if log is not None and cell.key in log:
             rows[cell.key] = log.rows[cell.key]
-        elif cell.key not in {c.key for c in todo}:
+        elif cell.key not in queued:
+            queued.add(cell.key)
             todo.append(cell)
     todo.sort(key=lambda c: -c.cost)  # big cells first, so no worker idles at the end
 
@@ -523,7 +571,7 @@ def evaluate(
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=len(cells), initial=len(cells) - len(todo), unit="game",
+        bar = tqdm(total=len(rows) + len(todo), initial=len(rows), unit="game",
                    desc="evaluate", dynamic_ncols=True)
 
     def finished(k: int, row: dict[str, Any]) -> None:
@@ -542,23 +590,25 @@ def evaluate(
     finally:
         if bar is not None:
             bar.close()
-    ordered = [rows[cell.key] for cell in cells]
-    if out_path is not None:
-        write_rows(ordered, out_path)
-    return EvaluationResult(ordered, len(todo), time.perf_counter() - start, out_path)
+    return [rows[cell.key] for cell in cells], len(todo)
 
 
-def write_config(config: EvaluationConfig, out: Path, **run: Any) -> None:
+def write_config(configs: EvaluationConfig | Sequence[EvaluationConfig], out: Path,
+                 **run: Any) -> None:
     """Write the resolved configuration of a sweep as ``out/config.json``."""
-    cell = make_cells(replace(config, trials=1, sizes=config.sizes[:1]))[0]
-    game, perception, scenario = _configs(cell)
-    data = {
-        "evaluation": config.to_json(),
-        "game": {**asdict(game), "replan_every": config.to_json()["replan_every"]},
-        "perception": _jsonable(asdict(perception)),
-        "scenario": asdict(scenario),
-        "run": run,
-    }
+    configs = [configs] if isinstance(configs, EvaluationConfig) else list(configs)
+    resolved = []
+    for config in configs:
+        cell = make_cells(replace(config, trials=1, sizes=config.sizes[:1]))[0]
+        game, perception, scenario = _configs(cell)
+        resolved.append({
+            "evaluation": config.to_json(),
+            "game": {**asdict(game), "replan_every": config.to_json()["replan_every"]},
+            "perception": _jsonable(asdict(perception)),
+            "scenario": asdict(scenario),
+        })
+    data = {**resolved[0], "run": run} if len(resolved) == 1 else {"sweeps": resolved,
+                                                                    "run": run}
     atomic_write_text(out / CONFIG_JSON, json.dumps(data, indent=2) + "\n")
 
 
@@ -647,6 +697,7 @@ __all__ = [
     "load_rows",
     "make_cells",
     "play_cell",
+    "run_cells",
     "run_cell",
     "rows_to_csv",
     "write_rows",

@@ -218,7 +218,8 @@ def shift_from_neighbours(neighbour_index: np.ndarray, neighbour_mask: np.ndarra
     whatever the team size.
 
     Shapes:
-        neighbour_index ``(B, N, F_D)`` int, neighbour_mask ``(B, N, F_D)`` -> ``(B, N, N)`` float32.
+        neighbour_index ``(B, N, F_D)`` int, neighbour_mask ``(B, N, F_D)``
+        -> ``(B, N, N)`` float32.
     """
     b, n, _ = neighbour_index.shape
     adjacency = np.zeros((b, n, n), dtype=np.float32)

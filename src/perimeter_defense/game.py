@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .errors import PerimeterDefenseError, check_positive
-from .geometry import dome_to_cartesian, lazy_argmin, negative_payoffs, solve_pairs
+from .geometry import dome_to_cartesian, lazy_argmin, negative_payoffs, solve_matrix, solve_pairs
 from .perception import Observation, PerceptionConfig, observe
 from .scenarios import Scenario
 
@@ -174,10 +174,9 @@ class Game:
     def payoffs(self) -> np.ndarray:
         """``(B, N, M)`` payoff of every pair of alive agents, ``+inf`` where either is dead."""
         if "payoffs" not in self._cache:
-            _, p = solve_pairs(self.defenders[:, :, None, :], self.intruders[:, None, :, :],
-                               self.radius, self.config.speed_ratio, validate=False)
-            alive = self.defender_alive[:, :, None] & self.intruder_alive[:, None, :]
-            self._cache["payoffs"] = np.where(alive, p, np.inf)
+            self._cache["payoffs"] = solve_matrix(
+                self.defenders, self.intruders, self.radius, self.config.speed_ratio,
+                self.alive_pairs())[1]
         return self._cache["payoffs"]  # type: ignore[return-value]
 
     def alive_pairs(self) -> np.ndarray:

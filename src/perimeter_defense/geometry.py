@@ -70,7 +70,8 @@ def _payoff_curvature(theta: float, cos_phi: float, psi: float, rho: float, nu: 
     s2 = max(1.0 - u * u, 1e-300)
     s = math.sqrt(s2)
     sin_t = math.sin(theta)
-    dd_tau_d = cos_phi * math.cos(theta) / s - cos_phi * cos_phi * sin_t * sin_t * u / (s2 * s)
+    dd_tau_d = cos_phi * math.cos(theta) / s - cos_phi * cos_phi * sin_t * sin_t * u / max(
+        s2 * s, 1e-300)
     dist = math.sqrt(max(rho * rho + 1.0 - 2.0 * rho * math.cos(psi - theta), 1e-300))
     d_dist = -rho * math.sin(psi - theta) / dist
     dd_dist = (rho * math.cos(psi - theta) - d_dist * d_dist) / dist
@@ -165,7 +166,9 @@ def _solve_unimodal(cos_phi: float, psi: float, rho: float, nu: float, half: flo
     hi = psi + half
     f_lo = _payoff_slope(lo, cos_phi, psi, rho, nu)
     if f_lo <= 0.0:
-        return lo, _payoff_at(lo, cos_phi, psi, rho, nu)
+        # only at psi = 0, psi = pi or a defender on top of the dome: a stationary point or a
+        # kink of tau_D at the radial point, which the grid scan handles
+        return _solve_grid(cos_phi, psi, rho, nu)
     f_hi = _payoff_slope(hi, cos_phi, psi, rho, nu)
     if f_hi >= 0.0:
         return hi, _payoff_at(hi, cos_phi, psi, rho, nu)
@@ -271,6 +274,88 @@ def _solve_flat_parallel(psi_d, phi_d, psi_a, rho, nu, theta_out, payoff_out):
 PARALLEL_THRESHOLD = 200_000
 
 
+@numba.njit(cache=True, inline="always")
+def _matrix_row(phi_d, psi_d, psi_a, rho, allowed, nu, negative_only, theta_out, p_out, g, i):
+    # one row (game g, defender i) of the pairwise solve
+    cos_phi = math.cos(phi_d[g, i])
+    for j in range(psi_a.shape[1]):
+        if not allowed[g, i, j]:
+            theta_out[g, i, j] = math.nan
+            p_out[g, i, j] = math.inf
+            continue
+        rel = psi_a[g, j] - psi_d[g, i]
+        rel = math.pi - ((math.pi - rel) % (2.0 * math.pi))
+        if negative_only:
+            # radial payoff: a lower bound on p*; a pair it already rules out is not solved
+            bound = math.acos(cos_phi * math.cos(rel)) - max(rho[g, j] - 1.0, 0.0) / nu
+            if bound >= 0.0:
+                theta_out[g, i, j] = math.nan
+                p_out[g, i, j] = math.inf
+                continue
+        theta, p = _solve_relative(cos_phi, rel, rho[g, j], nu)
+        theta_out[g, i, j] = psi_d[g, i] + theta
+        p_out[g, i, j] = p
+
+
+@numba.njit(cache=True)
+def _matrix_serial(phi_d, psi_d, psi_a, rho, allowed, nu, negative_only, theta_out, p_out):
+    for g in range(phi_d.shape[0]):
+        for i in range(phi_d.shape[1]):
+            _matrix_row(phi_d, psi_d, psi_a, rho, allowed, nu, negative_only, theta_out, p_out,
+                        g, i)
+
+
+@numba.njit(cache=True, parallel=True)
+def _matrix_parallel(phi_d, psi_d, psi_a, rho, allowed, nu, negative_only, theta_out, p_out):
+    b, n = phi_d.shape
+    for row in numba.prange(b * n):
+        _matrix_row(phi_d, psi_d, psi_a, rho, allowed, nu, negative_only, theta_out, p_out,
+                    row // n, row % n)
+
+
+def solve_matrix(
+    defenders: np.ndarray,
+    intruders: np.ndarray,
+    radius: float,
+    speed_ratio: float = 1.0,
+    allowed: np.ndarray | None = None,
+    negative_only: bool = False,
+    parallel: bool | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Breaching azimuth and payoff of every defender-intruder pair of a batch, fused.
+
+    The batch-first fast path behind :func:`payoff_matrix` and the game: one compiled loop
+    over pairs, no broadcast copies. Inputs are not validated.
+
+    Args:
+        allowed: pairs to solve; the others get NaN azimuth and ``+inf`` payoff.
+        negative_only: skip pairs whose radial lower bound shows ``p* >= 0`` (they get
+            ``+inf``): all the expert needs.
+        parallel: use every core; default: above ``PARALLEL_THRESHOLD`` pairs.
+
+    Shapes:
+        defenders ``(B, N, 2)``, intruders ``(B, M, 2)``, allowed ``(B, N, M)``; returns two
+        ``(B, N, M)`` arrays (azimuth in ``(-pi, pi]``, payoff in time units with ``v_D = 1``).
+    """
+    b, n = defenders.shape[:2]
+    m = intruders.shape[1]
+    if allowed is None:
+        allowed = np.ones((b, n, m), dtype=np.bool_)
+    theta = np.empty((b, n, m))
+    payoff = np.empty((b, n, m))
+    if parallel is None:
+        parallel = b * n * m > PARALLEL_THRESHOLD
+    kernel = _matrix_parallel if parallel else _matrix_serial
+    kernel(np.ascontiguousarray(defenders[..., 1], dtype=float),
+           np.ascontiguousarray(defenders[..., 0], dtype=float),
+           np.ascontiguousarray(np.arctan2(intruders[..., 1], intruders[..., 0])),
+           np.ascontiguousarray(np.hypot(intruders[..., 0], intruders[..., 1]) / radius),
+           np.ascontiguousarray(allowed, dtype=np.bool_), float(speed_ratio), bool(negative_only),
+           theta, payoff)
+    payoff *= radius
+    return wrap_angle(theta), payoff
+
+
 @numba.njit(cache=True)
 def _radial_bound_flat(psi_d, phi_d, psi_a, rho, nu, out):
     # payoff at theta = psi, a lower bound on the optimum p* (the intruder may do better)
@@ -366,16 +451,7 @@ def negative_payoffs(
     Shapes:
         defenders ``(B, N, 2)``, intruders ``(B, M, 2)``, allowed ``(B, N, M)`` -> ``(B, N, M)``.
     """
-    d = defenders[:, :, None, :]
-    a = intruders[:, None, :, :]
-    bound = radial_payoff_bound(d, a, radius, speed_ratio)
-    out = np.full(allowed.shape, np.inf)
-    gb, gi, gj = np.nonzero(allowed & (bound < 0))
-    if gb.size:
-        _, p = solve_pairs(defenders[gb, gi], intruders[gb, gj], radius, speed_ratio,
-                           validate=False)
-        out[gb, gi, gj] = p
-    return out
+    return solve_matrix(defenders, intruders, radius, speed_ratio, allowed, negative_only=True)[1]
 
 
 def _validate(defenders: np.ndarray, intruders: np.ndarray, radius: float, speed_ratio: float):
@@ -449,12 +525,25 @@ def solve_pairs(
     return wrap_angle(theta).reshape(shape), (radius * payoff).reshape(shape)
 
 
-def _pairwise(defenders: np.ndarray, intruders: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _matrix(defenders, intruders, radius: float, speed_ratio: float):
     defenders = np.asarray(defenders, dtype=float)
     intruders = np.asarray(intruders, dtype=float)
     check_shape("defenders", defenders, 2)
     check_shape("intruders", intruders, 2)
-    return defenders[..., :, None, :], intruders[..., None, :, :]
+    _validate(defenders, intruders, radius, speed_ratio)
+    try:
+        lead = np.broadcast_shapes(defenders.shape[:-2], intruders.shape[:-2])
+    except ValueError:
+        raise PerimeterDefenseError(
+            f"defender and intruder batches do not broadcast: {defenders.shape} vs "
+            f"{intruders.shape}"
+        ) from None
+    n, m = defenders.shape[-2], intruders.shape[-2]
+    batch = int(np.prod(lead, dtype=np.int64))
+    d = np.broadcast_to(defenders, lead + (n, 2)).reshape(batch, n, 2)
+    a = np.broadcast_to(intruders, lead + (m, 2)).reshape(batch, m, 2)
+    theta, payoff = solve_matrix(d, a, radius, speed_ratio)
+    return theta.reshape(lead + (n, m)), payoff.reshape(lead + (n, m))
 
 
 def payoff_matrix(
@@ -466,8 +555,7 @@ def payoff_matrix(
         defenders: ``(..., n, 2)`` of ``[azimuth, elevation]``; intruders: ``(..., m, 2)`` of
         ground ``[x, y]``; returns ``(..., n, m)``. Negative: the defender wins the pair.
     """
-    d, a = _pairwise(defenders, intruders)
-    return solve_pairs(d, a, radius, speed_ratio)[1]
+    return _matrix(defenders, intruders, radius, speed_ratio)[1]
 
 
 def breaching_azimuths(
@@ -478,8 +566,7 @@ def breaching_azimuths(
     Shapes:
         as :func:`payoff_matrix`; returns ``(..., n, m)`` in ``(-pi, pi]``.
     """
-    d, a = _pairwise(defenders, intruders)
-    return solve_pairs(d, a, radius, speed_ratio)[0]
+    return _matrix(defenders, intruders, radius, speed_ratio)[0]
 
 
 def radial_payoff_bound(

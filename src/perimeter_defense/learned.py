@@ -23,6 +23,10 @@ from .training import load_checkpoint
 
 PRETRAINED = Path(__file__).parent / "pretrained"
 
+#: How a defender's choice is restricted by its candidates' payoffs: ``prefer`` the ones it
+#: wins (``p* < 0``) when there are any, choose ``only`` among those (else hold), or ``any``.
+CATCHABLE_MODES = ("prefer", "only", "any")
+
 
 def default_checkpoint(kind: str) -> Path:
     """The checkpoint shipped for ``kind`` (gnn or mlp)."""
@@ -38,7 +42,13 @@ class LearnedPolicy(Policy):
 
     kind = "gnn"
 
-    def __init__(self, checkpoint: str | os.PathLike | None = None) -> None:
+    def __init__(self, checkpoint: str | os.PathLike | None = None,
+                 catchable: str = "prefer") -> None:
+        if catchable not in CATCHABLE_MODES:
+            raise PerimeterDefenseError(
+                f"catchable must be one of {', '.join(CATCHABLE_MODES)}; got {catchable!r}"
+            )
+        self.catchable = catchable
         path = Path(checkpoint) if checkpoint is not None else default_checkpoint(self.kind)
         if checkpoint is None and not path.exists():
             raise PerimeterDefenseError(
@@ -75,12 +85,20 @@ class LearnedPolicy(Policy):
                                              game.config.speed_ratio)
         inputs = learning_inputs(obs, game.radius, None, game.defender_alive, self.features,
                                  slot_payoffs=slot_p)
-        mask = torch.from_numpy(inputs.candidate_mask)
+        allowed = inputs.candidate_mask
+        if self.catchable != "any" and slot_p is not None:
+            # the expert only ever assigns pairs it wins (p* < 0): keep the choice there
+            negative = allowed & (slot_p < 0)
+            if self.catchable == "only":
+                allowed = negative
+            else:
+                allowed = np.where(negative.any(-1, keepdims=True), negative, allowed)
+        mask = torch.from_numpy(allowed)
         with torch.inference_mode():
             logits = self.model(torch.from_numpy(inputs.x), torch.from_numpy(inputs.shift), mask)
         slot = logits.argmax(-1).numpy()
         targets = np.take_along_axis(obs.candidates, slot[..., None], -1)[..., 0]
-        has = inputs.candidate_mask.any(-1) & game.defender_alive
+        has = allowed.any(-1) & game.defender_alive
         return np.where(has, targets, -1).astype(np.int64)
 
 
@@ -98,3 +116,45 @@ class MLPPolicy(LearnedPolicy):
 
 register_policy("gnn", GNNPolicy)
 register_policy("mlp", MLPPolicy)
+
+
+def decision_latency(
+    kind: str = "gnn",
+    team_sizes: tuple[int, ...] = (10, 100, 1000),
+    repeats: int = 5,
+    checkpoint: str | os.PathLike | None = None,
+    seed: int = 0,
+) -> dict[int, dict[str, float]]:
+    """Median wall-clock time of one decision of a whole team, for the benchmark.
+
+    Returns, per team size, ``act_ms`` (perception, candidate payoffs and the network: one
+    game step of the policy) and ``network_ms`` (the network's forward pass alone).
+    """
+    import time
+
+    from .scenarios import sample_scenario
+
+    policy = GNNPolicy(checkpoint) if kind == "gnn" else MLPPolicy(checkpoint)
+    out: dict[int, dict[str, float]] = {}
+    for n in team_sizes:
+        game = Game(sample_scenario(n, seed=seed))
+        policy.reset(game, np.random.default_rng(seed))
+        act_times, net_times = [], []
+        for _ in range(repeats + 1):
+            game._cache.clear()  # time the perception too, as in a fresh step
+            t0 = time.perf_counter()
+            policy.act(game)
+            act_times.append(time.perf_counter() - t0)
+        obs = game.observation()
+        slot = local_candidate_payoffs(obs, game.defenders, game.intruders, game.radius)
+        inputs = learning_inputs(obs, game.radius, None, game.defender_alive, policy.features,
+                                 slot_payoffs=slot)
+        x, s, m = (torch.from_numpy(a) for a in (inputs.x, inputs.shift, inputs.candidate_mask))
+        for _ in range(repeats + 1):
+            t0 = time.perf_counter()
+            with torch.inference_mode():
+                policy.model(x, s, m)
+            net_times.append(time.perf_counter() - t0)
+        out[n] = {"act_ms": 1000 * float(np.median(act_times[1:])),
+                  "network_ms": 1000 * float(np.median(net_times[1:]))}
+    return out

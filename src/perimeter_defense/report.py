@@ -65,19 +65,21 @@ class ReproduceConfig:
     """Team size of the radius sweep (Figure 9)."""
     radius_factors: tuple[float, ...] = (1.0, 2.0, 4.0, 8.0)
     """Dome radii of the radius sweep, in units of the default sqrt(N / 10) (2 m at N = 40)."""
-    radius_trials: int = 5
+    radius_trials: int = 10
     """Seeded games per radius."""
+    radius_policies: tuple[str, ...] = ("gnn",)
+    """Policies of the radius sweep (the first available policy if none of them is)."""
     study_sizes: tuple[int, ...] = (10, 20, 30, 40, 50)
     """Team sizes of the demonstrations and intruders-sensed studies (Figures 8, 10)."""
-    study_trials: int = 5
+    study_trials: int = 10
     """Seeded games per size in those studies."""
-    demonstrations: tuple[int, ...] = (100, 300, 1000, 3000)
+    demonstrations: tuple[int, ...] = (100, 1000, 10000)
     """Training states of the sample-efficiency study (Figure 8)."""
     sensed: tuple[int, ...] = (1, 3, 5, 10)
     """N_A^f values of the intruders-sensed study (Figure 10)."""
-    study_samples: int = 3000
+    study_samples: int = 20000
     """States generated for each study dataset (split 60/20/20 by the generator)."""
-    study_epochs: int = 5
+    study_epochs: int = 20
     """Training epochs of each study network."""
     full_samples: int = 20000
     """full: states generated for the main gnn and mlp networks."""
@@ -90,6 +92,7 @@ class ReproduceConfig:
         if self.mode not in MODES:
             raise PerimeterDefenseError(f"unknown mode {self.mode!r}; choose one of {MODES}")
         for name in ("sizes", "policies", "snapshot_sizes", "radius_factors", "study_sizes",
+                     "radius_policies",
                      "demonstrations", "sensed"):
             object.__setattr__(self, name, tuple(getattr(self, name)))
             if not getattr(self, name):
@@ -105,6 +108,14 @@ class ReproduceConfig:
             )
 
 
+#: What ``--quick`` changes from the paper-sized defaults to finish in minutes: fewer trials
+#: outside the main sweep, and small study networks (3 epochs on a few thousand states).
+QUICK_SETTINGS: dict[str, Any] = {
+    "radius_trials": 3, "study_sizes": (10, 20, 40), "study_trials": 3,
+    "demonstrations": (100, 300, 1000, 1800), "study_samples": 3000, "study_epochs": 3,
+}
+
+
 def sized_config(mode: str = "quick", sizes: Sequence[int] | None = None,
                  trials: int | None = None, seed: int = 0) -> ReproduceConfig:
     """The paper's experiments, or all of them scaled to the given team sizes and trials.
@@ -115,6 +126,8 @@ def sized_config(mode: str = "quick", sizes: Sequence[int] | None = None,
     fall there); tiny sizes also shrink the study networks, so a toy run takes seconds.
     """
     base = ReproduceConfig(mode=mode, seed=seed)
+    if mode == "quick":
+        base = replace(base, **QUICK_SETTINGS)
     changes: dict[str, Any] = {}
     if trials is not None:
         changes.update(trials=trials, radius_trials=min(trials, base.radius_trials),
@@ -178,7 +191,8 @@ def _availability(run: _Run) -> None:
                                     + "; ".join(run.unavailable.values()))
 
 
-def _sweep(run: _Run, name: str, config: EvaluationConfig) -> list[dict[str, Any]]:
+def _sweep(run: _Run, name: str, config: EvaluationConfig | list[EvaluationConfig]
+           ) -> list[dict[str, Any]]:
     start = time.perf_counter()
     result = evaluate(config, run.out / "sweeps" / name, workers=run.workers,
                       progress=run.progress)
@@ -260,18 +274,17 @@ def _cell(run: _Run, policy: str, n: int, seed: int, **options: Any) -> Cell:
 
 
 def _radius_rows(run: _Run) -> list[dict[str, Any]]:
-    cfg = run.config
     from .scenarios import radius_for
 
-    policies = tuple(p for p in ("gnn", "greedy") if p in run.available) or (run.available[0],)
-    rows: list[dict[str, Any]] = []
-    for factor in cfg.radius_factors:
-        radius = factor * radius_for(cfg.radius_team_size)
-        rows += _sweep(run, f"radius-x{factor:g}", EvaluationConfig(
+    cfg = run.config
+    policies = tuple(p for p in cfg.radius_policies if p in run.available) or (run.available[0],)
+    return _sweep(run, "radius", [
+        EvaluationConfig(
             policies=policies, sizes=(cfg.radius_team_size,), trials=cfg.radius_trials,
-            seed=cfg.seed, radius=radius,
-            checkpoints={p: run.checkpoints[p] for p in policies if p in run.checkpoints}))
-    return rows
+            seed=cfg.seed, radius=factor * radius_for(cfg.radius_team_size),
+            checkpoints={p: run.checkpoints[p] for p in policies if p in run.checkpoints})
+        for factor in cfg.radius_factors
+    ])
 
 
 def _study_rows(run: _Run) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
@@ -280,23 +293,28 @@ def _study_rows(run: _Run) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     # the generator keeps 60% of the states for training: enough for the largest count
     samples = max(cfg.study_samples, math.ceil(max(cfg.demonstrations) / 0.6) + 1)
     start = time.perf_counter()
-    demo_rows: list[dict[str, Any]] = []
-    sensed_rows: list[dict[str, Any]] = []
+    demos: dict[str, int] = {}
     for count in cfg.demonstrations:
         ckpt, used = _train_network(run, f"gnn-demos-{count}", samples, cfg.study_epochs,
                                     "gnn", max_train_samples=count)
-        rows = _sweep(run, f"demos-{count}", EvaluationConfig(
-            policies=("gnn",), sizes=cfg.study_sizes, trials=cfg.study_trials, seed=cfg.seed,
-            checkpoints={"gnn": ckpt}))
-        demo_rows += [{**r, "demonstrations": used} for r in rows]
+        demos[ckpt] = used
+    sensed: dict[int, str] = {}
     for k in cfg.sensed:
-        ckpt, _ = _train_network(run, f"gnn-nf{k}", samples, cfg.study_epochs, "gnn",
-                                 n_intruder_features=k)
-        rows = _sweep(run, f"sensed-{k}", EvaluationConfig(
-            policies=("gnn",), sizes=cfg.study_sizes, trials=cfg.study_trials, seed=cfg.seed,
-            n_intruder_features=k, checkpoints={"gnn": ckpt}))
-        sensed_rows += rows
-    run.timings["studies"] = time.perf_counter() - start
+        sensed[k], _ = _train_network(run, f"gnn-nf{k}", samples, cfg.study_epochs, "gnn",
+                                      n_intruder_features=k)
+    run.timings["study networks"] = time.perf_counter() - start
+
+    def study(checkpoint: str, k: int = 10) -> EvaluationConfig:
+        return EvaluationConfig(policies=("gnn",), sizes=cfg.study_sizes,
+                                trials=cfg.study_trials, seed=cfg.seed, n_intruder_features=k,
+                                checkpoints={"gnn": checkpoint})
+
+    configs = [study(c) for c in demos] + [study(c, k) for k, c in sensed.items()]
+    rows = _sweep(run, "studies", configs)
+    demo_rows = [{**r, "demonstrations": demos[r["checkpoint"]]} for r in rows
+                 if r["checkpoint"] in demos and r["n_intruder_features"] == 10]
+    sensed_rows = [r for r in rows if r["checkpoint"] in sensed.values()
+                   and sensed.get(r["n_intruder_features"]) == r["checkpoint"]]
     return demo_rows, sensed_rows
 
 
@@ -477,9 +495,10 @@ def _save(fig, path: Path) -> None:
         fig.savefig(tmp, format="png", dpi=110)
 
 
-def reproduce(config: ReproduceConfig = ReproduceConfig(), out: str | os.PathLike = "report",
+def reproduce(config: ReproduceConfig | None = None, out: str | os.PathLike = "report",
               workers: int | None = None, progress: bool = True) -> Path:
-    """Run the experiments of ``config`` and write ``out/REPORT.md``; returns its path.
+    """Run the experiments of ``config`` (default ``sized_config("quick")``) and write
+    ``out/REPORT.md``; returns its path.
 
     Sweeps resume from their results logs, so an interrupted ``reproduce`` rerun with the
     same configuration only plays the games it had not finished.
@@ -487,6 +506,7 @@ def reproduce(config: ReproduceConfig = ReproduceConfig(), out: str | os.PathLik
     from . import figures as F
 
     start = time.perf_counter()
+    config = config if config is not None else sized_config("quick")
     out = Path(out)
     run = _Run(out, config, workers, progress)
     if config.mode == "full":
@@ -585,8 +605,9 @@ def _report_text(run: _Run, rows: dict[str, list[dict[str, Any]]], figure_names:
     for step, seconds in run.timings.items():
         lines.append(f"| {step} | {seconds:.1f} |")
     game_seconds = sum(float(r.get("wall_clock") or 0) for r in main)
-    lines += ["", f"Main sweep: {len(main)} games, {game_seconds:.1f} s of game time "
-              f"summed over workers.", ""]
+    lines += ["", f"Main sweep: {len(main)} games in {run.timings.get('main', 0.0):.1f} s of wall "
+              f"clock on {run.workers or os.cpu_count()} worker(s) ({game_seconds:.1f} s of "
+              "game time summed over workers; a rerun replays only unfinished games).", ""]
     if run.unavailable or run.notes:
         lines += ["## Not run", ""]
         lines += [f"- `{name}`: {why}" for name, why in run.unavailable.items()]

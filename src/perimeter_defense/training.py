@@ -70,7 +70,8 @@ class TrainConfig:
             )
         for name in ("epochs", "batch_size"):
             if getattr(self, name) < 1:
-                raise PerimeterDefenseError(f"{name} must be at least 1; got {getattr(self, name)!r}")
+                raise PerimeterDefenseError(
+                    f"{name} must be at least 1; got {getattr(self, name)!r}")
         if self.hops < 0:
             raise PerimeterDefenseError(f"hops must be non-negative; got {self.hops!r}")
         if not 0 < self.lr_min <= self.lr:
@@ -128,7 +129,7 @@ def load_tensors(folder: str | os.PathLike, split: str, features: FeatureConfig,
 
 def _batches(groups: list[Tensors], batch_size: int,
              generator: torch.Generator | None) -> list[Tensors]:
-    """Batches of ``batch_size`` states of one team size each; shuffled when a generator is given."""
+    """Batches of ``batch_size`` states, each of one team size; shuffled given a generator."""
     pieces = []
     for gi, g in enumerate(groups):
         order = (torch.randperm(len(g), generator=generator) if generator is not None
