@@ -222,15 +222,18 @@ class Game:
         b, m = self.intruder_alive.shape
         if strategy == "radial" or self.defenders.shape[1] == 0:
             return np.full((b, m), -1, dtype=np.int64)
-        # most threatening defender: lowest payoff
-        opponents, _ = self.lowest_payoff(np.ones(self.alive_pairs().shape, dtype=bool),
-                                          over="defenders")
+        unmatched = np.ones((b, m), dtype=bool)
+        matched = np.full((b, m), -1, dtype=np.int64)
         if strategy == "matched":
-            chosen = targets[:, :, None] == np.arange(m)[None, None, :]
+            # against the assigned defender with the lowest payoff, if any
+            chosen = (targets[:, :, None] == np.arange(m)[None, None, :]) & self.alive_pairs()
             if chosen.any():
                 matched, _ = self.lowest_payoff(chosen, over="defenders")
-                opponents = np.where(matched >= 0, matched, opponents)
-        return opponents
+            unmatched = matched < 0
+        # otherwise against the most threatening defender: the lowest payoff of all
+        threat, _ = self.lowest_payoff(np.broadcast_to(unmatched[:, None, :], self.alive_pairs().shape),
+                                       over="defenders")
+        return np.where(unmatched, threat, matched)
 
     def step(self, targets: np.ndarray, opponents: np.ndarray | None = None) -> np.ndarray:
         """Advance every unfinished game by ``dt``.

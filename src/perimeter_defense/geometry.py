@@ -293,7 +293,8 @@ def _matrix_row(phi_d, psi_d, psi_a, rho, allowed, nu, negative_only, theta_out,
                 p_out[g, i, j] = math.inf
                 continue
         theta, p = _solve_relative(cos_phi, rel, rho[g, j], nu)
-        theta_out[g, i, j] = psi_d[g, i] + theta
+        azimuth = psi_d[g, i] + theta
+        theta_out[g, i, j] = math.pi - ((math.pi - azimuth) % (2.0 * math.pi))
         p_out[g, i, j] = p
 
 
@@ -353,7 +354,7 @@ def solve_matrix(
            np.ascontiguousarray(allowed, dtype=np.bool_), float(speed_ratio), bool(negative_only),
            theta, payoff)
     payoff *= radius
-    return wrap_angle(theta), payoff
+    return theta, payoff
 
 
 @numba.njit(cache=True)

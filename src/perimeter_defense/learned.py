@@ -43,7 +43,8 @@ class LearnedPolicy(Policy):
     kind = "gnn"
 
     def __init__(self, checkpoint: str | os.PathLike | None = None,
-                 catchable: str = "prefer") -> None:
+                 catchable: str = "prefer", commit: bool = False) -> None:
+        self.commit = commit
         if catchable not in CATCHABLE_MODES:
             raise PerimeterDefenseError(
                 f"catchable must be one of {', '.join(CATCHABLE_MODES)}; got {catchable!r}"
@@ -99,7 +100,25 @@ class LearnedPolicy(Policy):
         slot = logits.argmax(-1).numpy()
         targets = np.take_along_axis(obs.candidates, slot[..., None], -1)[..., 0]
         has = allowed.any(-1) & game.defender_alive
-        return np.where(has, targets, -1).astype(np.int64)
+        targets = np.where(has, targets, -1).astype(np.int64)
+        if self.commit:
+            targets = self._keep_winning_pursuits(obs, slot_p, targets)
+        self.previous = targets
+        return targets
+
+    def _keep_winning_pursuits(self, obs, slot_p, targets: np.ndarray) -> np.ndarray:
+        """A defender keeps its previous target while it is still a candidate it wins."""
+        prev = getattr(self, "previous", None)
+        if prev is None or prev.shape != targets.shape:
+            return targets
+        same = obs.candidate_mask & (obs.candidates == prev[..., None]) & (prev[..., None] >= 0)
+        if slot_p is not None:
+            same &= slot_p < 0
+        return np.where(same.any(-1), prev, targets)
+
+    def reset(self, game: Game, rng: np.random.Generator) -> None:
+        super().reset(game, rng)
+        self.previous = None
 
 
 class GNNPolicy(LearnedPolicy):
