@@ -288,11 +288,6 @@ def test_cli_refuses_cleanly_in_a_fresh_process(argv, tmp_path):
     _check_clean(argv, proc.returncode, proc.stderr)
 
 
-@pytest.mark.xfail(
-    reason="an output path whose folder cannot be created (a file is in the "
-    "way) raises OSError from io.atomic_path, which main does not catch",
-    strict=False,
-)
 @pytest.mark.parametrize(
     "argv",
     [

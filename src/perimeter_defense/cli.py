@@ -84,8 +84,25 @@ def _scenario_config(args: argparse.Namespace):
 
 
 def _check_output_suffix(path: str | None, suffix: str, option: str) -> None:
-    if path is not None and Path(path).suffix.lower() != suffix:
+    """Refuse an output file of the wrong kind, or one that cannot be written, before any work."""
+    if path is None:
+        return
+    if Path(path).suffix.lower() != suffix:
         raise PerimeterDefenseError(f"{option} expects a {suffix} file; got {path!r}")
+    if Path(path).is_dir():
+        raise PerimeterDefenseError(f"{option} {path!r} is a folder, not a {suffix} file")
+    _check_output_folder(Path(path).parent, option)
+
+
+def _check_output_folder(folder: str | Path, option: str) -> None:
+    """Refuse an output folder that is a file or sits below one."""
+    for parent in (Path(folder), *Path(folder).parents):
+        if parent.exists():
+            if not parent.is_dir():
+                raise PerimeterDefenseError(
+                    f"{option}: cannot write into {str(folder)!r}: {str(parent)!r} is a file"
+                )
+            return
 
 
 # ----------------------------------------------------------------------------------------
@@ -544,9 +561,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        # every command's output folder is checked before any work starts
+        if getattr(args, "out", None):
+            _check_output_folder(args.out, "--out")
+        if getattr(args, "save_scenario", None):
+            _check_output_suffix(args.save_scenario, ".json", "--save-scenario")
         return COMMANDS[args.command][1](args)
     except PerimeterDefenseError as exc:
         print(f"perimeter-defense {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # a file that cannot be read or written: the user's to fix
+        where = f": {exc.filename!r}" if exc.filename else ""
+        print(f"perimeter-defense {args.command}: error: {exc.strerror or exc}{where}",
+              file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"perimeter-defense {args.command}: interrupted", file=sys.stderr)

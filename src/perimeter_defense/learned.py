@@ -36,15 +36,28 @@ def default_checkpoint(kind: str) -> Path:
 class LearnedPolicy(Policy):
     """Decides from a trained :class:`~perimeter_defense.models.DecisionNetwork`.
 
+    The network scores the candidates; the defender then picks the best-scoring one, with two
+    rules around that choice, both local:
+
+    - ``catchable``: the expert only assigns pairs the defender wins (``p* < 0``), so by default
+      the choice is made among those when the defender has any;
+    - ``commit``: a defender keeps its previous target while that intruder is still one of its
+      candidates and still a pair it wins, as the random baseline keeps its pick. Without it a
+      defender re-deciding every step can switch back and forth between two intruders and
+      catch neither; the effect grows with the team size.
+
     Args:
         checkpoint: checkpoint file; default the shipped one of this kind.
+        catchable: ``prefer`` (default), ``only`` or ``any``; see :data:`CATCHABLE_MODES`.
+        commit: keep a winning pursuit (default ``True``).
     """
 
     kind = "gnn"
 
     def __init__(self, checkpoint: str | os.PathLike | None = None,
-                 catchable: str = "prefer", commit: bool = False) -> None:
+                 catchable: str = "prefer", commit: bool = True) -> None:
         self.commit = commit
+        self.previous: np.ndarray | None = None
         if catchable not in CATCHABLE_MODES:
             raise PerimeterDefenseError(
                 f"catchable must be one of {', '.join(CATCHABLE_MODES)}; got {catchable!r}"
