@@ -109,9 +109,10 @@ def solver_section(quick: bool) -> Figures:
     defenders, intruders = _random_pairs(count, rng)
     solve_pairs(defenders[:8], intruders[:8], 1.0, validate=False)  # compile or load the kernel
     fast = _best_time(
-        lambda: solve_pairs(defenders, intruders, 1.0, validate=False), 1 if quick else 3
+        lambda: solve_pairs(defenders, intruders, 1.0, validate=False, parallel=False),
+        1 if quick else 3,
     )
-    fast_validated = _best_time(lambda: solve_pairs(defenders, intruders, 1.0), 1)
+    fast_validated = _best_time(lambda: solve_pairs(defenders, intruders, 1.0, parallel=False), 1)
     _, payoff = solve_pairs(defenders[:baseline_count], intruders[:baseline_count], 1.0)
     reference = np.empty(baseline_count)
 
@@ -138,22 +139,34 @@ def solver_section(quick: bool) -> Figures:
 
 
 def expert_section(quick: bool) -> Figures:
-    """Expert time (payoff matrix plus matching) at n = 10, 100, 1000; brute force at n <= 8."""
+    """Expert time (payoffs plus matching) at n = 10, 100, 1000; brute force at n <= 8.
+
+    The payoffs are those the expert policy computes (pairs that can be negative, on every
+    core); the full matrix is timed beside them for reference.
+    """
     from .expert import brute_force_assignment, expert_assignment, matching_score
-    from .geometry import payoff_matrix
+    from .geometry import negative_payoffs, payoff_matrix
     from .scenarios import sample_scenario
 
     figures: Figures = {}
     warm = sample_scenario(2, seed=0)
     expert_assignment(payoff_matrix(warm.defenders[0], warm.intruders[0], warm.radius))
+    negative_payoffs(warm.defenders, warm.intruders, np.ones((1, 2, 2), bool), warm.radius)
     for n in (10, 100, 1000):
         s = sample_scenario(n, seed=n)
         repeat = 1 if (quick or n == 1000) else 5
+        allowed = np.ones((1, n, n), dtype=bool)
+        # what the expert policy computes: only pairs whose radial bound can be negative
         payoff_s, p = _timed(
+            partial(negative_payoffs, s.defenders, s.intruders, allowed, s.radius), repeat
+        )
+        match_s, _ = _timed(partial(expert_assignment, p[0]), repeat)
+        full_s, _ = _timed(
             partial(payoff_matrix, s.defenders[0], s.intruders[0], s.radius), repeat
         )
-        match_s, _ = _timed(partial(expert_assignment, p), repeat)
         figures[f"n{n}_payoff_s"] = payoff_s
+        figures[f"n{n}_full_payoff_matrix_s"] = full_s
+        figures[f"n{n}_pairs_solved_share"] = float(np.isfinite(p).mean())
         figures[f"n{n}_matching_s"] = match_s
         figures[f"n{n}_total_s"] = payoff_s + match_s
     for n in (4, 5, 6) if quick else (6, 7, 8):
