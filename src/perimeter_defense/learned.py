@@ -15,9 +15,9 @@ import numpy as np
 import torch
 
 from .errors import PerimeterDefenseError
-from .features import FeatureConfig, learning_inputs, local_candidate_payoffs
+from .features import FeatureConfig, LearningInputs, learning_inputs, local_candidate_payoffs
 from .game import Game
-from .perception import PerceptionConfig, observe
+from .perception import Observation, PerceptionConfig, observe
 from .policies import Policy, register_policy
 from .training import load_checkpoint
 
@@ -50,12 +50,18 @@ class LearnedPolicy(Policy):
         checkpoint: checkpoint file; default the shipped one of this kind.
         catchable: ``prefer`` (default), ``only`` or ``any``; see :data:`CATCHABLE_MODES`.
         commit: keep a winning pursuit (default ``True``).
+        threads: torch threads for the whole process (default 1; ``None`` leaves them).
     """
 
     kind = "gnn"
 
     def __init__(self, checkpoint: str | os.PathLike | None = None,
-                 catchable: str = "prefer", commit: bool = True) -> None:
+                 catchable: str = "prefer", commit: bool = True,
+                 threads: int | None = 1) -> None:
+        if threads is not None:
+            # the network is tiny: extra threads only add synchronisation (measured 6 ms vs
+            # 80 ms per decision at N = 100 on a busy 2-core machine)
+            torch.set_num_threads(threads)
         self.commit = commit
         self.previous: np.ndarray | None = None
         if catchable not in CATCHABLE_MODES:
@@ -87,18 +93,7 @@ class LearnedPolicy(Policy):
                        communication_range=self.sensing["communication_range"])
 
     def act(self, game: Game) -> np.ndarray:
-        perception = self._perception(game)
-        if perception == game.perception_config:
-            obs = game.observation()
-        else:
-            obs = observe(game.defenders, game.intruders, game.radius, game.defender_alive,
-                          game.intruder_alive, perception)
-        slot_p = None
-        if self.features.payoff_feature:  # each defender solves its own F_A pairs
-            slot_p = local_candidate_payoffs(obs, game.defenders, game.intruders, game.radius,
-                                             game.config.speed_ratio)
-        inputs = learning_inputs(obs, game.radius, None, game.defender_alive, self.features,
-                                 slot_payoffs=slot_p)
+        obs, inputs, slot_p = self.inputs(game)
         allowed = inputs.candidate_mask
         if self.catchable != "any" and slot_p is not None:
             # the expert only ever assigns pairs it wins (p* < 0): keep the choice there
@@ -118,6 +113,23 @@ class LearnedPolicy(Policy):
             targets = self._keep_winning_pursuits(obs, slot_p, targets)
         self.previous = targets
         return targets
+
+    def inputs(self, game: Game) -> tuple[Observation, LearningInputs, np.ndarray | None]:
+        """The policy's own perception of ``game``, the network inputs and the candidates'
+        payoffs over ``R`` (``None`` without the payoff feature)."""
+        perception = self._perception(game)
+        if perception == game.perception_config:
+            obs = game.observation()
+        else:
+            obs = observe(game.defenders, game.intruders, game.radius, game.defender_alive,
+                          game.intruder_alive, perception)
+        slot_p = None
+        if self.features.payoff_feature:  # each defender solves its own F_A pairs
+            slot_p = local_candidate_payoffs(obs, game.defenders, game.intruders, game.radius,
+                                             game.config.speed_ratio)
+        inputs = learning_inputs(obs, game.radius, None, game.defender_alive, self.features,
+                                 slot_payoffs=slot_p)
+        return obs, inputs, slot_p
 
     def _keep_winning_pursuits(self, obs, slot_p, targets: np.ndarray) -> np.ndarray:
         """A defender keeps its previous target while it is still a candidate it wins."""
@@ -177,10 +189,7 @@ def decision_latency(
             t0 = time.perf_counter()
             policy.act(game)
             act_times.append(time.perf_counter() - t0)
-        obs = game.observation()
-        slot = local_candidate_payoffs(obs, game.defenders, game.intruders, game.radius)
-        inputs = learning_inputs(obs, game.radius, None, game.defender_alive, policy.features,
-                                 slot_payoffs=slot)
+        _, inputs, _ = policy.inputs(game)
         x, s, m = (torch.from_numpy(a) for a in (inputs.x, inputs.shift, inputs.candidate_mask))
         for _ in range(repeats + 1):
             t0 = time.perf_counter()
