@@ -54,6 +54,9 @@ def test_quick_report_has_every_section_with_numbers(quick_report):
     assert all(v == 1.0 for k, v in expert.items() if k.endswith("agrees_with_brute_force"))
     game = quick_report["sections"]["game"]
     assert game["expert_10v10_game_steps_per_s"] > 0 and game["greedy_100v100_steps_per_s"] > 0
+    # quick mode keeps the team sizes the targets name
+    assert {"gnn_n10_act_ms", "gnn_n100_act_ms"} <= set(quick_report["sections"]["learned"])
+    assert "projected_sweep_s_one_core" not in quick_report["sections"]["evaluation"]
 
 
 @pytest.mark.slow
@@ -81,6 +84,8 @@ def test_a_new_section_is_one_function(monkeypatch):
     bench.register_section(section)
     report = bench.run_benchmarks(quick=True, sections=["toy"])
     assert report["sections"] == {"toy": {"answer": 42.0}}
+    assert {"cpu_count", "platform", "numpy", "torch"} <= set(report["machine"])
+    assert report["started"] <= report["finished"]
     assert report["targets"][0]["passed"] is True
     assert "PASS  toy answer: 42" in bench.format_report(report)
 
@@ -88,3 +93,61 @@ def test_a_new_section_is_one_function(monkeypatch):
 def test_unknown_section_is_a_user_error():
     with pytest.raises(PerimeterDefenseError, match="unknown benchmark section"):
         bench.run_benchmarks(sections=["nope"])
+
+
+def _positive(figures: dict, keys) -> None:
+    missing = set(keys) - set(figures)
+    assert not missing, missing
+    for key in keys:
+        assert math.isfinite(figures[key]) and figures[key] > 0, (key, figures[key])
+
+
+@pytest.mark.slow
+def test_learned_section_times_both_networks_beside_the_expert():
+    figures = bench.learned_section(True, sizes=(10,))
+    keys = [f"{kind}_n10_{what}" for kind in ("gnn", "mlp")
+            for what in ("act_ms", "network_ms", "speedup_vs_expert")]
+    _positive(figures, keys + ["expert_n10_decision_ms"])
+
+
+@pytest.mark.slow
+def test_datagen_section_projects_the_paper_dataset_and_labels_like_the_batch():
+    figures = bench.datagen_section(True, samples=40, baseline_states=1)
+    _positive(figures, [
+        "workers", "demonstrations_per_s_1_worker", "demonstrations_per_s_all_cores",
+        "projected_10M_s_1_worker", "projected_10M_s_all_cores", "demonstrations_per_state",
+        "baseline_scipy_demonstrations_per_s", "speedup_vs_scipy_loop",
+        "baseline_per_state_demonstrations_per_s", "speedup_vs_per_state_loop",
+    ])
+    assert figures["demonstrations_per_state"] <= bench.DATAGEN_TEAM_SIZE
+    assert figures["projected_10M_s_1_worker"] == pytest.approx(
+        bench.PAPER_DEMONSTRATIONS / figures["demonstrations_per_s_1_worker"])
+    # the per-state loop uses the same solver: exactly the same labels
+    assert figures["baseline_per_state_labels_agree"] == 1.0
+    assert 0.0 <= figures["baseline_scipy_labels_agree"] <= 1.0
+
+
+@pytest.mark.slow
+def test_evaluation_section_times_cells_against_replanning_every_step():
+    figures = bench.evaluation_section(True, team_size=4)
+    _positive(figures, ["gnn_cell_s", "gnn_steps", "expert_cell_s", "expert_every_step_cell_s",
+                        "expert_speedup_vs_every_step", "gnn_cell_vs_expert_cell"])
+    assert figures["team_size"] == 4
+    assert figures["expert_replan_every"] > 1
+    assert figures["expert_same_captures_as_every_step"] == 1.0
+
+
+def test_sweep_projection_reproduces_its_model():
+    def seconds(n: int, a: float, b: float) -> float:
+        return math.sqrt(n / 10) * (a + b * (2 * n + n * n / 10))
+
+    gnn, expert = (0.4, 2e-3), (0.1, 5e-4)
+    measured = {"gnn": [(n, seconds(n, *gnn)) for n in (100, 20)],
+                "expert": [(n, seconds(n, *expert)) for n in (20, 100)]}
+    cells, total = bench._sweep_projection(measured)
+    from perimeter_defense.evaluation import PAPER_POLICIES, PAPER_SIZES
+
+    assert cells == len(PAPER_POLICIES) * len(PAPER_SIZES) * 10
+    # gnn, mlp and random at gnn's cost; expert and greedy at the expert's
+    expected = 10 * sum(3 * seconds(n, *gnn) + 2 * seconds(n, *expert) for n in PAPER_SIZES)
+    assert total == pytest.approx(expected)
