@@ -1,8 +1,10 @@
 import json
+import sys
 
 import numpy as np
 import pytest
 
+from perimeter_defense.cli import main
 from perimeter_defense.datagen import (
     MANIFEST,
     DatagenConfig,
@@ -97,3 +99,43 @@ def test_bad_config_is_an_error():
         DatagenConfig(scenario="moon")
     with pytest.raises(PerimeterDefenseError):
         DatagenConfig(round=2)
+
+
+def test_temporaries_left_by_a_killed_run_are_removed(tmp_path):
+    config = DatagenConfig(samples=20, shard_size=10, team_size=3)
+    tmp_path.joinpath(".initial-n3-00001.npz.k2j4_x9q.tmp").write_bytes(b"half a shard")
+    tmp_path.joinpath(".manifest.json.0abc1234.tmp").write_text("{")
+    tmp_path.joinpath(".results.csv.0abc1234.tmp").write_text("another command's")
+    generate(config, tmp_path)
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        ".results.csv.0abc1234.tmp", "initial-n3-00000.npz", "initial-n3-00001.npz", MANIFEST]
+
+
+def test_without_ray_the_error_says_how_to_install_it(tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "ray", None)  # import ray raises ImportError
+    with pytest.raises(PerimeterDefenseError, match=r'pip install "perimeter-defense\[ray\]"'):
+        generate(DatagenConfig(samples=10, team_size=3), tmp_path / "d", backend="ray")
+    assert not (tmp_path / "d").exists()
+
+
+def test_address_needs_the_ray_backend(tmp_path, capsys):
+    out = tmp_path / "d"
+    code = main(["generate", "--samples", "10", "--team-size", "3", "--out", str(out),
+                 "--address", "ray://nowhere:10001", "--no-progress"])
+    assert code == 2
+    assert "--backend ray" in capsys.readouterr().err
+    assert not out.exists()
+
+
+@pytest.mark.slow
+def test_ray_and_the_process_pool_write_identical_shards(tmp_path):
+    pytest.importorskip("ray", reason="Ray is an optional extra: pip install "
+                                      "'perimeter-defense[ray]'")
+    config = DatagenConfig(samples=40, shard_size=10, team_size=4, seed=2)
+    generate(config, tmp_path / "local", workers=2)
+    generate(config, tmp_path / "ray", workers=2, backend="ray")
+    local = json.loads((tmp_path / "local" / MANIFEST).read_text())
+    assert json.loads((tmp_path / "ray" / MANIFEST).read_text()) == local
+    assert len(local["parts"]["initial-n4"]["shards"]) == 4
+    for path in (tmp_path / "local").glob("*.npz"):
+        assert (tmp_path / "ray" / path.name).read_bytes() == path.read_bytes()

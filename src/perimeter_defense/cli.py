@@ -413,6 +413,8 @@ def _run_reproduce(args: argparse.Namespace) -> int:
 
 
 def _add_generate(sub: argparse._SubParsersAction) -> None:
+    from .backends import BACKENDS
+
     p = sub.add_parser(
         "generate", help="record expert demonstrations for imitation learning",
         description="Sample game states, label every defender with the expert's choice as a "
@@ -423,8 +425,6 @@ def _add_generate(sub: argparse._SubParsersAction) -> None:
                    help="N defenders vs N intruders (default: 10)")
     p.add_argument("--out", required=True, help="dataset folder")
     p.add_argument("--seed", type=_non_negative_int, default=0, help="dataset seed (default: 0)")
-    p.add_argument("--workers", type=_positive_int, default=None,
-                   help="processes (default: every core)")
     p.add_argument("--shard-size", type=_positive_int, default=2000,
                    help="states per shard file (default: 2000)")
     p.add_argument("--scenario-family", default="paper",
@@ -446,7 +446,15 @@ def _add_generate(sub: argparse._SubParsersAction) -> None:
                    help="aggregation round; each round is a new part of the dataset (default: 1)")
     d.add_argument("--record-every", type=_positive_int, default=20,
                    help="keep one state every this many steps of a rollout (default: 20)")
-    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    run = p.add_argument_group("execution")
+    run.add_argument("--backend", choices=BACKENDS, default="local",
+                     help="local process pool or a Ray cluster; both write the same shards "
+                          "(default: local)")
+    run.add_argument("--workers", type=_positive_int, default=None,
+                     help="processes (local) or CPUs of a local Ray (default: every core)")
+    run.add_argument("--address", default=None,
+                     help="Ray cluster to join, e.g. ray://host:10001 (default: a local Ray)")
+    run.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
 
 def _run_generate(args: argparse.Namespace) -> int:
@@ -466,7 +474,8 @@ def _run_generate(args: argparse.Namespace) -> int:
         expert_sees=args.expert_sees,
     )
     part = generate(config, args.out, workers=args.workers or os.cpu_count() or 1,
-                    progress=not args.no_progress and sys.stderr.isatty())
+                    progress=not args.no_progress and sys.stderr.isatty(),
+                    backend=args.backend, address=args.address)
     print("\n".join(summary_lines(part)))
     print(f"dataset in {args.out}")
     return 0

@@ -6,7 +6,10 @@ inputs (:mod:`perimeter_defense.features`) and the expert's choice written as a 
 A dataset is a folder of shards ``<part>-<index>.npz`` and a ``manifest.json`` holding the
 configuration of each part, its seed, counts and the sha256 of every shard. Shard ``i`` of a
 part is a pure function of (configuration, ``i``), so an interrupted run resumes by writing the
-shards that are missing and ends with the very files an uninterrupted run writes.
+shards that are missing and ends with the very files an uninterrupted run writes. Shards are
+built on any backend of :mod:`perimeter_defense.backends` (a local process pool or Ray) and
+come back as bytes: only the calling process writes, each file atomically, the manifest after
+its shard.
 
 Parts (one per team size ``N``; a dataset may mix sizes):
 - ``initial-n<N>``: states drawn from the scenario family (the paper's demonstrations);
@@ -16,14 +19,18 @@ Parts (one per team size ``N``; a dataset may mix sizes):
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
+import io
 import json
 import os
+from collections.abc import Iterable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
+from .backends import check_backend, execute
 from .errors import PerimeterDefenseError
 from .expert import expert_assignment
 from .features import (
@@ -37,7 +44,7 @@ from .features import (
 )
 from .game import Game, GameConfig
 from .geometry import payoff_matrix
-from .io import atomic_path, atomic_write_text
+from .io import atomic_write_bytes, atomic_write_text
 from .perception import PerceptionConfig, observe, perceived
 from .scenarios import SCENARIOS, ScenarioConfig, sample_scenario
 
@@ -256,22 +263,46 @@ def sha256_file(path: str | os.PathLike) -> str:
     return h.hexdigest()
 
 
-def _write_shard(job: tuple[DatagenConfig, int, str]) -> tuple[int, str, dict[str, int]]:
-    config, index, folder = job
+def shard_bytes(job: tuple[DatagenConfig, int]) -> tuple[int, bytes, dict[str, int]]:
+    """``(index, contents of the .npz file, counts)`` of shard ``index``; runs on any backend.
+
+    The bytes depend on ``(config, index)`` alone (``numpy.savez`` stamps no time on its
+    members), so a shard built by Ray equals one built by the local pool.
+    """
+    config, index = job
     if config.rollout_policy is not None:
         import torch
 
         torch.set_num_threads(1)  # one process per core already
     arrays = make_shard(config, index)
-    path = Path(folder) / shard_name(config.part, index)
-    with atomic_path(path) as tmp:
-        with open(tmp, "wb") as f:
-            np.savez(f, **arrays)
-    return index, sha256_file(path), _counts(arrays["status"], arrays["split"])
+    buffer = io.BytesIO()
+    np.savez(buffer, **arrays)
+    return index, buffer.getvalue(), _counts(arrays["status"], arrays["split"])
 
 
 def shard_name(part: str, index: int) -> str:
     return f"{part}-{index:05d}.npz"
+
+
+def remove_stale_temporaries(folder: str | os.PathLike, names: Iterable[str]) -> list[Path]:
+    """Delete what interrupted atomic writes of ``names`` left in ``folder``; returns the paths.
+
+    :func:`perimeter_defense.io.atomic_path` removes its temporary file ``.<name>.<random>.tmp``
+    on any exception, but a killed process cannot, so a rerun calls this before writing again.
+    Only the temporaries of the given file names go: another command's output is left alone.
+    """
+    folder = Path(folder)
+    if not folder.is_dir():
+        return []
+    names = set(names)
+    removed = []
+    for path in folder.iterdir():
+        n = path.name
+        if n.startswith(".") and n.endswith(".tmp") and n[1:-4].rpartition(".")[0] in names:
+            with contextlib.suppress(FileNotFoundError):
+                path.unlink()
+            removed.append(path)
+    return removed
 
 
 def read_manifest(folder: str | os.PathLike) -> dict:
@@ -302,22 +333,30 @@ def generate(
     workers: int = 1,
     progress: bool = False,
     max_new_shards: int | None = None,
+    backend: str = "local",
+    address: str | None = None,
 ) -> dict:
     """Write (or complete) one part of a dataset; returns the part's manifest entry.
 
     Args:
         config: what to record.
         folder: dataset folder; other parts already in it are kept.
-        workers: processes (each writes its own shards).
+        workers: processes of the local pool (1: in this process) or CPUs of a local Ray.
         progress: show a progress bar.
         max_new_shards: stop after writing this many shards (the rest are written by a later
             call with the same configuration, as after an interruption).
+        backend: ``local`` or ``ray`` (see :func:`perimeter_defense.backends.execute`).
+        address: Ray cluster to join (``ray`` only; default a local Ray).
 
     Raises:
-        PerimeterDefenseError: the folder already holds this part with another configuration.
+        PerimeterDefenseError: the folder already holds this part with another configuration,
+            or the backend options are wrong (Ray missing, ``address`` without ``ray``).
     """
+    check_backend(backend, workers, address)
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
+    remove_stale_temporaries(folder, [MANIFEST, *(shard_name(config.part, i)
+                                                  for i in range(config.n_shards))])
     manifest = read_manifest(folder)
     wanted = asdict(config)
     part = manifest["parts"].get(config.part)
@@ -347,9 +386,12 @@ def generate(
         done = sum(config.shard_samples(int(i)) for i in part["shards"])
         bar = tqdm(total=config.samples, initial=done, unit="state", desc=f"generate {config.part}")
 
-    def record(result: tuple[int, str, dict[str, int]]) -> None:
-        index, digest, counts = result
-        part["shards"][str(index)] = {"file": shard_name(config.part, index), "sha256": digest,
+    def record(_: int, result: tuple[int, bytes, dict[str, int]]) -> None:
+        index, data, counts = result
+        # the shard before its manifest entry: an entry always names a complete file
+        atomic_write_bytes(folder / shard_name(config.part, index), data)
+        part["shards"][str(index)] = {"file": shard_name(config.part, index),
+                                      "sha256": hashlib.sha256(data).hexdigest(),
                                       "counts": counts}
         part["shards"] = dict(sorted(part["shards"].items(), key=lambda kv: int(kv[0])))
         part["totals"] = _totals(part)
@@ -358,17 +400,9 @@ def generate(
         if bar is not None:
             bar.update(counts["samples"])
 
-    jobs = [(config, i, str(folder)) for i in todo]
     try:
-        if workers <= 1 or len(jobs) <= 1:
-            for job in jobs:
-                record(_write_shard(job))
-        else:
-            import multiprocessing
-
-            with multiprocessing.get_context("fork").Pool(min(workers, len(jobs))) as pool:
-                for result in pool.imap_unordered(_write_shard, jobs):
-                    record(result)
+        execute(shard_bytes, [(config, i) for i in todo], record, backend=backend,
+                workers=workers, address=address)
     finally:
         if bar is not None:
             bar.close()

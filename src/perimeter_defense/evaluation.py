@@ -2,9 +2,10 @@
 
 A sweep is a list of :class:`Cell` objects, one game each: a policy, a team size, a trial seed
 and the scenario, rule and perception options. :func:`run_cell` is a pure function of its cell,
-so a cell gives the same row wherever it runs (a local process pool or a Ray cluster), and a
-finished cell never needs to run again: :func:`evaluate` appends every row to a results log as
-soon as it arrives (one JSON line, flushed and fsynced) and skips logged cells on a rerun.
+so a cell gives the same row wherever it runs (a local process pool or a Ray cluster: the
+backends of :mod:`perimeter_defense.backends`), and a finished cell never needs to run again:
+:func:`evaluate` appends every row to a results log as soon as it arrives (one JSON line,
+flushed and fsynced) and skips logged cells on a rerun.
 
 Trial ``t`` at team size ``N`` plays ``sample_scenario(N, seed=seed + t)`` under every policy,
 so comparisons between policies are paired (GAME.md section 4).
@@ -20,11 +21,12 @@ import math
 import os
 import sys
 import time
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from .backends import BACKENDS, check_backend, execute
 from .errors import PerimeterDefenseError
 from .io import atomic_write_text
 
@@ -32,15 +34,12 @@ from .io import atomic_write_text
 PAPER_SIZES = (2, 4, 6, 8, 10, 20, 40, 60, 80, 100)
 #: Policies of the paper's sweep.
 PAPER_POLICIES = ("expert", "gnn", "greedy", "random", "mlp")
-#: Backends that run the cells.
-BACKENDS = ("local", "ray")
 #: Re-planning interval per policy when none is given (others: every step). Under equilibrium
 #: play a matched pair's payoff stays constant (seed section 3.5), so the expert's matching and
 #: greedy's lowest-payoff choice only change at a capture or an intrusion, where the game
 #: re-plans anyway; ``tests/test_evaluation.py`` checks the captures equal those of re-planning
 #: at every step. The random policy is left at 1: fewer draws would change its random stream.
 DEFAULT_REPLAN_EVERY = {"expert": 10, "greedy": 10}
-RAY_INSTALL_HINT = 'Ray is not installed; install it with: pip install "perimeter-defense[ray]"'
 
 RESULTS_LOG = "results.jsonl"
 RESULTS_CSV = "results.csv"
@@ -396,104 +395,6 @@ class ResultsLog:
 
 
 # ----------------------------------------------------------------------------------------
-# backends
-
-
-def _worker_init() -> None:
-    # one BLAS / torch thread per worker: the workers already use every core
-    os.environ["OMP_NUM_THREADS"] = "1"
-    if "torch" in sys.modules:
-        sys.modules["torch"].set_num_threads(1)
-
-
-def execute(
-    function: Callable[[Any], Any],
-    items: Sequence[Any],
-    on_result: Callable[[int, Any], None],
-    backend: str = "local",
-    workers: int | None = None,
-    address: str | None = None,
-) -> None:
-    """Run ``function`` on every item, calling ``on_result(index, value)`` as each one finishes.
-
-    Items are submitted in the order given (put the biggest first). ``on_result`` runs in the
-    calling process, one call at a time.
-
-    Args:
-        function: a picklable top-level function.
-        items: its arguments.
-        on_result: called with the item's index and the function's value.
-        backend: ``local`` (a process pool; serial in this process when ``workers`` is 1) or
-            ``ray`` (``ray.remote`` tasks on the cluster at ``address``, or a local Ray).
-        workers: processes (local) or CPUs of a local Ray; default every core.
-        address: Ray cluster to join (``ray`` only).
-    """
-    if backend not in BACKENDS:
-        raise PerimeterDefenseError(
-            f"unknown backend {backend!r}; choose one of {', '.join(BACKENDS)}"
-        )
-    if workers is not None and workers < 1:
-        raise PerimeterDefenseError(f"workers must be at least 1; got {workers!r}")
-    if address is not None and backend != "ray":
-        raise PerimeterDefenseError("--address joins a Ray cluster; it needs --backend ray")
-    if not items:
-        return
-    if backend == "ray":
-        _execute_ray(function, items, on_result, workers, address)
-        return
-    workers = workers or os.cpu_count() or 1
-    if workers == 1 or len(items) == 1:
-        for k, item in enumerate(items):
-            on_result(k, function(item))
-        return
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-
-    with ProcessPoolExecutor(max_workers=min(workers, len(items)),
-                             initializer=_worker_init) as pool:
-        pending = {pool.submit(function, item): k for k, item in enumerate(items)}
-        try:
-            while pending:
-                done, _ = wait(pending, return_when=FIRST_COMPLETED)
-                for future in sorted(done, key=pending.__getitem__):
-                    on_result(pending.pop(future), future.result())
-        except BaseException:
-            for future in pending:
-                future.cancel()
-            raise
-
-
-def import_ray():
-    """The ``ray`` module, or an error that says how to install it."""
-    try:
-        import ray
-    except ImportError:
-        raise PerimeterDefenseError(RAY_INSTALL_HINT) from None
-    return ray
-
-
-def _execute_ray(function, items, on_result, workers, address) -> None:
-    ray = import_ray()
-    started = False
-    if not ray.is_initialized():
-        if address is not None:
-            ray.init(address=address, log_to_driver=False)
-        else:
-            ray.init(num_cpus=workers or os.cpu_count() or 1, include_dashboard=False,
-                     log_to_driver=False)
-        started = True
-    try:
-        remote = ray.remote(num_cpus=1)(function)
-        pending = {remote.remote(item): k for k, item in enumerate(items)}
-        while pending:
-            done, _ = ray.wait(list(pending), num_returns=1)
-            for ref in done:
-                on_result(pending.pop(ref), ray.get(ref))
-    finally:
-        if started:
-            ray.shutdown()
-
-
-# ----------------------------------------------------------------------------------------
 # sweeps
 
 
@@ -529,11 +430,13 @@ def evaluate(
         raise PerimeterDefenseError("no sweep configuration given")
     for c in configs:
         check_config(c)
-    if backend == "ray":
-        import_ray()
+    check_backend(backend, workers, address)
     cells = [cell for c in configs for cell in make_cells(c)]
     out_path = Path(out) if out is not None else None
     if out_path is not None:
+        from .datagen import remove_stale_temporaries
+
+        remove_stale_temporaries(out_path, (CONFIG_JSON, RESULTS_CSV, RESULTS_JSON))
         write_config(configs, out_path, backend=backend, workers=workers, address=address)
     rows, computed = run_cells(cells, out_path / RESULTS_LOG if out_path else None,
                                backend=backend, workers=workers, address=address,

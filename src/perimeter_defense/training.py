@@ -6,6 +6,14 @@ the validation accuracy (agreement with the expert on labelled defenders) to ``m
 (and TensorBoard when it is installed), and saves ``last.pt`` (everything needed to resume)
 and, when validation accuracy improves, ``best.pt`` (weights and configuration only).
 
+A run killed at any moment resumes from the last finished epoch and ends with the weights and
+metrics of an uninterrupted run: epoch ``e`` shuffles with a generator seeded by
+``(seed, e)``, and ``last.pt`` holds the optimizer, the schedule and the global torch RNG
+state besides the weights. Every file is written atomically, ``best.pt`` before ``last.pt``
+before ``metrics.csv``: a kill between two writes leaves ``best.pt`` at most one epoch ahead
+(the resumed run rewrites it with the same weights) and ``metrics.csv`` at most one behind
+(rewritten on resume).
+
 Checkpoints are plain dictionaries of tensors and numbers, read back with
 ``torch.load(weights_only=True)``, so loading one never unpickles arbitrary objects.
 """
@@ -24,7 +32,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from .datagen import load_split, read_manifest, sha256_file
+from .datagen import load_split, read_manifest, remove_stale_temporaries, sha256_file
 from .errors import PerimeterDefenseError
 from .features import FeatureConfig, assemble_inputs, input_dim, shift_from_neighbours
 from .io import atomic_path, atomic_write_text
@@ -34,6 +42,8 @@ from .perception import PerceptionConfig
 CHECKPOINT_FORMAT = "perimeter-defense-checkpoint/1"
 METRIC_FIELDS = ("epoch", "lr", "train_loss", "train_accuracy", "val_loss", "val_accuracy",
                  "seconds")
+#: Files of a run folder, each written atomically.
+RUN_FILES = ("config.json", "best.pt", "last.pt", "metrics.csv")
 
 
 @dataclass(frozen=True)
@@ -278,6 +288,7 @@ def train(
                                                            eta_min=config.lr_min)
     metrics: list[dict] = []
     start_epoch, best = 0, -1.0
+    rng_state = None
     if resume:
         last = out / "last.pt"
         if not last.exists():
@@ -293,6 +304,7 @@ def train(
         optimizer.load_state_dict(saved["optimizer"])
         scheduler.load_state_dict(saved["scheduler"])
         start_epoch, best, metrics = saved["epoch"], saved["best_val_accuracy"], saved["metrics"]
+        rng_state = saved.get("rng_state")  # absent from checkpoints of older versions
     train_data = load_tensors(data, "train", features, config.max_train_samples)
     val_data = load_tensors(data, "val", features)
     n_train, n_val = sum(map(len, train_data)), sum(map(len, val_data))
@@ -310,7 +322,12 @@ def train(
         "train_samples": n_train,
     }
     out.mkdir(parents=True, exist_ok=True)
+    remove_stale_temporaries(out, RUN_FILES)
     atomic_write_text(out / "config.json", json.dumps(meta, indent=1, default=str) + "\n")
+    if resume:  # a kill between last.pt and metrics.csv left the table one epoch behind
+        _write_metrics(out / "metrics.csv", metrics)
+    if rng_state is not None:
+        torch.set_rng_state(rng_state)
     writer = _tensorboard(out)
     epochs = range(start_epoch, config.epochs)
     bar = None
@@ -345,7 +362,8 @@ def train(
                                     "val_accuracy": val_acc})
         _save(out / "last.pt", {**meta, "state_dict": state, "optimizer": optimizer.state_dict(),
                                 "scheduler": scheduler.state_dict(), "epoch": epoch + 1,
-                                "best_val_accuracy": best, "metrics": metrics})
+                                "best_val_accuracy": best, "metrics": metrics,
+                                "rng_state": torch.get_rng_state()})
         _write_metrics(out / "metrics.csv", metrics)
         if writer is not None:
             for key in ("train_loss", "train_accuracy", "val_loss", "val_accuracy", "lr"):
