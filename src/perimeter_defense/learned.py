@@ -18,6 +18,7 @@ from .errors import PerimeterDefenseError
 from .features import FeatureConfig, LearningInputs, learning_inputs, local_candidate_payoffs
 from .game import Game
 from .perception import Observation, PerceptionConfig, observe
+from .negotiation import resolve_conflicts
 from .policies import Policy, register_policy
 from .training import load_checkpoint
 
@@ -50,6 +51,9 @@ class LearnedPolicy(Policy):
         checkpoint: checkpoint file; default the shipped one of this kind.
         catchable: ``prefer`` (default), ``only`` or ``any``; see :data:`CATCHABLE_MODES`.
         commit: keep a winning pursuit (default ``True``).
+        negotiation_rounds: message exchanges with communication neighbours that settle
+            shared targets (:mod:`~perimeter_defense.negotiation`); default ``K`` for ``gnn``
+            (as far as its graph filters reach) and ``0`` for ``mlp``, which does not communicate.
         threads: torch threads for the whole process (default 1; ``None`` leaves them).
     """
 
@@ -57,7 +61,7 @@ class LearnedPolicy(Policy):
 
     def __init__(self, checkpoint: str | os.PathLike | None = None,
                  catchable: str = "prefer", commit: bool = True,
-                 threads: int | None = 1) -> None:
+                 negotiation_rounds: int | None = None, threads: int | None = 1) -> None:
         if threads is not None:
             # the network is tiny: extra threads only add synchronisation (measured 6 ms vs
             # 80 ms per decision at N = 100 on a busy 2-core machine)
@@ -84,6 +88,12 @@ class LearnedPolicy(Policy):
         self.features = FeatureConfig(**meta["feature_config"])
         self.sensing = meta["perception"]
         self.name = self.kind
+        if negotiation_rounds is None:
+            negotiation_rounds = self.model.config.hops if self.kind == "gnn" else 0
+        if negotiation_rounds < 0:
+            raise PerimeterDefenseError(
+                f"negotiation_rounds must be >= 0; got {negotiation_rounds}")
+        self.negotiation_rounds = negotiation_rounds
 
     def _perception(self, game: Game) -> PerceptionConfig:
         """The game's perception with the counts and range the network was trained with."""
@@ -105,12 +115,13 @@ class LearnedPolicy(Policy):
         mask = torch.from_numpy(allowed)
         with torch.inference_mode():
             logits = self.model(torch.from_numpy(inputs.x), torch.from_numpy(inputs.shift), mask)
-        slot = logits.argmax(-1).numpy()
-        targets = np.take_along_axis(obs.candidates, slot[..., None], -1)[..., 0]
-        has = allowed.any(-1) & game.defender_alive
-        targets = np.where(has, targets, -1).astype(np.int64)
+            priority = torch.softmax(logits, -1).numpy().astype(np.float64)
         if self.commit:
-            targets = self._keep_winning_pursuits(obs, slot_p, targets)
+            priority = priority + self._winning_pursuits(obs, slot_p)
+        slot = resolve_conflicts(obs.candidates, allowed, priority, obs.adjacency,
+                                 self.negotiation_rounds)
+        targets = np.take_along_axis(obs.candidates, np.maximum(slot, 0)[..., None], -1)[..., 0]
+        targets = np.where((slot >= 0) & game.defender_alive, targets, -1).astype(np.int64)
         self.previous = targets
         return targets
 
@@ -131,15 +142,18 @@ class LearnedPolicy(Policy):
                                  slot_payoffs=slot_p)
         return obs, inputs, slot_p
 
-    def _keep_winning_pursuits(self, obs, slot_p, targets: np.ndarray) -> np.ndarray:
-        """A defender keeps its previous target while it is still a candidate it wins."""
-        prev = getattr(self, "previous", None)
-        if prev is None or prev.shape != targets.shape:
-            return targets
+    def _winning_pursuits(self, obs: Observation, slot_p: np.ndarray | None) -> np.ndarray:
+        """``1`` on the slot of each defender's previous target while it is still a candidate
+        it wins, else ``0``: added to the priorities, it keeps that pursuit first."""
+        prev = self.previous
+        bonus = np.zeros(obs.candidates.shape)
+        if prev is None or prev.shape != obs.candidates.shape[:2]:
+            return bonus
         same = obs.candidate_mask & (obs.candidates == prev[..., None]) & (prev[..., None] >= 0)
         if slot_p is not None:
             same &= slot_p < 0
-        return np.where(same.any(-1), prev, targets)
+        bonus[same] = 1.0
+        return bonus
 
     def reset(self, game: Game, rng: np.random.Generator) -> None:
         super().reset(game, rng)

@@ -1,0 +1,124 @@
+"""Local conflict resolution: neighbours on the communication graph settle shared targets.
+
+A network that scores each defender's candidates separately lets two neighbours pick the same
+intruder, and the second pursuit is wasted: at ``N = 10`` the shipped network's first choices
+cover only about two thirds as many distinct intruders as it has winning pursuits. The expert
+avoids that by matching centrally; a decentralised team can avoid most of it by talking.
+
+Each round is one message exchange over the communication graph ``G`` (GAME.md section 5):
+every defender announces its current choice and how strongly it wants it (its priority, e.g.
+the network's probability for that candidate); a defender that hears a neighbour claim the same
+intruder more strongly (ties: the lower index wins) gives that candidate up and moves to its
+next best. After ``rounds`` exchanges each defender takes its best remaining candidate. Only
+neighbours within ``r_c`` talk, so conflicts between defenders further apart may remain: that
+is the price of being decentralised, and it shrinks as the rounds spread claims over more hops.
+
+:func:`resolve_conflicts` is the batched implementation; :func:`resolve_conflicts_reference`
+is the same protocol written as plain loops, for tests.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import PerimeterDefenseError
+
+
+def _best(priority: np.ndarray, open_slots: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Best open slot of each defender and whether it has one."""
+    masked = np.where(open_slots, priority, -np.inf)
+    return masked.argmax(-1), open_slots.any(-1)
+
+
+def resolve_conflicts(
+    candidates: np.ndarray,
+    allowed: np.ndarray,
+    priority: np.ndarray,
+    adjacency: np.ndarray,
+    rounds: int,
+) -> np.ndarray:
+    """Chosen candidate slot of every defender after ``rounds`` exchanges with its neighbours.
+
+    Args:
+        candidates: intruder index of each candidate slot, ``-1`` padded.
+        allowed: slots a defender may choose.
+        priority: how much a defender wants each slot; higher wins a conflict.
+        adjacency: communication graph, symmetric, no self loops needed.
+        rounds: message exchanges (``0``: every defender takes its own best).
+
+    Returns:
+        slot per defender, ``-1`` when it has no allowed slot. A defender that gave up every
+        allowed slot falls back to its own first choice: pursuing a contested intruder is
+        still better than holding still.
+
+    Shapes:
+        candidates, allowed, priority ``(B, N, F)``; adjacency ``(B, N, N)`` -> ``(B, N)``.
+    """
+    if rounds < 0:
+        raise PerimeterDefenseError(f"negotiation rounds must be >= 0; got {rounds}")
+    b, n, _ = candidates.shape
+    allowed = allowed & (candidates >= 0)
+    first, has = _best(priority, allowed)
+    open_slots = allowed.copy()
+    linked = adjacency.astype(bool) & ~np.eye(n, dtype=bool)[None]
+    earlier = np.tri(n, k=-1, dtype=bool)[None]  # earlier[0, i, k]: k < i
+    rows = np.arange(b)[:, None], np.arange(n)[None, :]
+    for _ in range(rounds):
+        slot, active = _best(priority, open_slots)
+        claim = np.where(active, candidates[rows[0], rows[1], slot], -1)
+        strength = np.where(active, priority[rows[0], rows[1], slot], -np.inf)
+        rival = linked & (claim[:, :, None] == claim[:, None, :]) & (claim[:, :, None] >= 0)
+        stronger = (strength[:, None, :] > strength[:, :, None]) | (
+            (strength[:, None, :] == strength[:, :, None]) & earlier)
+        loses = (rival & stronger).any(-1)
+        if not loses.any():
+            break
+        bi, ni = np.nonzero(loses)
+        open_slots[bi, ni, slot[bi, ni]] = False
+    slot, active = _best(priority, open_slots)
+    slot = np.where(active, slot, first)
+    return np.where(has, slot, -1)
+
+
+def resolve_conflicts_reference(
+    candidates: np.ndarray,
+    allowed: np.ndarray,
+    priority: np.ndarray,
+    adjacency: np.ndarray,
+    rounds: int,
+) -> np.ndarray:
+    """:func:`resolve_conflicts` as loops over games, defenders and neighbours."""
+    b, n, f = candidates.shape
+    out = np.full((b, n), -1, dtype=np.int64)
+    for g in range(b):
+        ok = [[bool(allowed[g, i, s]) and candidates[g, i, s] >= 0 for s in range(f)]
+              for i in range(n)]
+
+        def best(i: int, open_i: list[bool], g: int = g) -> int:
+            slots = [s for s in range(f) if open_i[s]]
+            return max(slots, key=lambda s: (priority[g, i, s], -s)) if slots else -1
+
+        first = [best(i, ok[i]) for i in range(n)]
+        open_slots = [list(row) for row in ok]
+        for _ in range(rounds):
+            choice = [best(i, open_slots[i]) for i in range(n)]
+            losers = []
+            for i in range(n):
+                if choice[i] < 0:
+                    continue
+                mine, want = candidates[g, i, choice[i]], priority[g, i, choice[i]]
+                for k in range(n):
+                    if k == i or not adjacency[g, i, k] or choice[k] < 0:
+                        continue
+                    if candidates[g, k, choice[k]] != mine:
+                        continue
+                    theirs = priority[g, k, choice[k]]
+                    if theirs > want or (theirs == want and k < i):
+                        losers.append(i)
+                        break
+            for i in losers:
+                open_slots[i][choice[i]] = False
+        for i in range(n):
+            s = best(i, open_slots[i])
+            out[g, i] = s if s >= 0 else first[i]
+    return out
