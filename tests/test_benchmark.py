@@ -105,23 +105,36 @@ def _positive(figures: dict, keys) -> None:
 @pytest.mark.slow
 def test_learned_section_times_both_networks_beside_the_expert():
     figures = bench.learned_section(True, sizes=(10,))
-    keys = [f"{kind}_n10_{what}" for kind in ("gnn", "mlp")
-            for what in ("act_ms", "network_ms", "speedup_vs_expert")]
+    keys = [
+        f"{kind}_n10_{what}"
+        for kind in ("gnn", "mlp")
+        for what in ("act_ms", "network_ms", "speedup_vs_expert")
+    ]
     _positive(figures, keys + ["expert_n10_decision_ms"])
 
 
 @pytest.mark.slow
 def test_datagen_section_projects_the_paper_dataset_and_labels_like_the_batch():
     figures = bench.datagen_section(True, samples=40, baseline_states=1)
-    _positive(figures, [
-        "workers", "demonstrations_per_s_1_worker", "demonstrations_per_s_all_cores",
-        "projected_10M_s_1_worker", "projected_10M_s_all_cores", "demonstrations_per_state",
-        "baseline_scipy_demonstrations_per_s", "speedup_vs_scipy_loop",
-        "baseline_per_state_demonstrations_per_s", "speedup_vs_per_state_loop",
-    ])
+    _positive(
+        figures,
+        [
+            "workers",
+            "demonstrations_per_s_1_worker",
+            "demonstrations_per_s_all_cores",
+            "projected_10M_s_1_worker",
+            "projected_10M_s_all_cores",
+            "demonstrations_per_state",
+            "baseline_scipy_demonstrations_per_s",
+            "speedup_vs_scipy_loop",
+            "baseline_per_state_demonstrations_per_s",
+            "speedup_vs_per_state_loop",
+        ],
+    )
     assert figures["demonstrations_per_state"] <= bench.DATAGEN_TEAM_SIZE
     assert figures["projected_10M_s_1_worker"] == pytest.approx(
-        bench.PAPER_DEMONSTRATIONS / figures["demonstrations_per_s_1_worker"])
+        bench.PAPER_DEMONSTRATIONS / figures["demonstrations_per_s_1_worker"]
+    )
     # the per-state loop uses the same solver: exactly the same labels
     assert figures["baseline_per_state_labels_agree"] == 1.0
     assert 0.0 <= figures["baseline_scipy_labels_agree"] <= 1.0
@@ -130,8 +143,17 @@ def test_datagen_section_projects_the_paper_dataset_and_labels_like_the_batch():
 @pytest.mark.slow
 def test_evaluation_section_times_cells_against_replanning_every_step():
     figures = bench.evaluation_section(True, team_size=4)
-    _positive(figures, ["gnn_cell_s", "gnn_steps", "expert_cell_s", "expert_every_step_cell_s",
-                        "expert_speedup_vs_every_step", "gnn_cell_vs_expert_cell"])
+    _positive(
+        figures,
+        [
+            "gnn_cell_s",
+            "gnn_steps",
+            "expert_cell_s",
+            "expert_every_step_cell_s",
+            "expert_speedup_vs_every_step",
+            "gnn_cell_vs_expert_cell",
+        ],
+    )
     assert figures["team_size"] == 4
     assert figures["expert_replan_every"] > 1
     assert figures["expert_same_captures_as_every_step"] == 1.0
@@ -142,8 +164,10 @@ def test_sweep_projection_reproduces_its_model():
         return math.sqrt(n / 10) * (a + b * (2 * n + n * n / 10))
 
     gnn, expert = (0.4, 2e-3), (0.1, 5e-4)
-    measured = {"gnn": [(n, seconds(n, *gnn)) for n in (100, 20)],
-                "expert": [(n, seconds(n, *expert)) for n in (20, 100)]}
+    measured = {
+        "gnn": [(n, seconds(n, *gnn)) for n in (100, 20)],
+        "expert": [(n, seconds(n, *expert)) for n in (20, 100)],
+    }
     cells, total = bench._sweep_projection(measured)
     from perimeter_defense.evaluation import PAPER_POLICIES, PAPER_SIZES
 

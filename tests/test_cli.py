@@ -26,8 +26,19 @@ def test_simulate_prints_a_summary(capsys):
 
 
 def test_simulate_json_sums_over_games(capsys):
-    code, out, _ = run(capsys, "simulate", "--policy", "greedy", "--defenders", "5",
-                       "--intruders", "4", "--games", "3", "--json")
+    code, out, _ = run(
+        capsys,
+        "simulate",
+        "--policy",
+        "greedy",
+        "--defenders",
+        "5",
+        "--intruders",
+        "4",
+        "--games",
+        "3",
+        "--json",
+    )
     assert code == 0
     data = json.loads(out)
     for key in ("captures", "intrusions", "unresolved", "steps", "time"):
@@ -38,15 +49,28 @@ def test_simulate_json_sums_over_games(capsys):
 
 
 def test_simulate_same_seed_same_answer(capsys):
-    outs = [run(capsys, "simulate", "--policy", "random", "--team-size", "8", "--seed", "5",
-                "--json")[1] for _ in range(2)]
+    outs = [
+        run(capsys, "simulate", "--policy", "random", "--team-size", "8", "--seed", "5", "--json")[
+            1
+        ]
+        for _ in range(2)
+    ]
     assert json.loads(outs[0]) == json.loads(outs[1])
 
 
 def test_scenario_file_round_trip(capsys, tmp_path):
     path = tmp_path / "scene.json"
-    code, out, _ = run(capsys, "simulate", "--team-size", "5", "--seed", "9", "--json",
-                       "--save-scenario", str(path))
+    code, out, _ = run(
+        capsys,
+        "simulate",
+        "--team-size",
+        "5",
+        "--seed",
+        "9",
+        "--json",
+        "--save-scenario",
+        str(path),
+    )
     assert code == 0 and path.exists()
     code, again, _ = run(capsys, "simulate", "--scenario", str(path), "--seed", "9", "--json")
     assert code == 0
@@ -110,13 +134,17 @@ def test_intruder_inside_the_dome_in_a_file(capsys, tmp_path):
 def test_console_script_runs():
     proc = subprocess.run(
         [sys.executable, "-m", "perimeter_defense.cli", "simulate", "--team-size", "3", "--json"],
-        capture_output=True, text=True, timeout=120,
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
     assert proc.returncode == 0, proc.stderr
     assert json.loads(proc.stdout)["defenders"] == 3
     bad = subprocess.run(
         [sys.executable, "-m", "perimeter_defense.cli", "simulate", "--policy", "zzz"],
-        capture_output=True, text=True, timeout=120,
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
     assert bad.returncode == 2 and "Traceback" not in bad.stderr
     assert np.size(bad.stderr.strip().splitlines()) == 1

@@ -20,8 +20,10 @@ from perimeter_defense.features import LABELLED
 
 def _digests(folder):
     m = read_manifest(folder)
-    return {name: {k: v["sha256"] for k, v in part["shards"].items()}
-            for name, part in m["parts"].items()}
+    return {
+        name: {k: v["sha256"] for k, v in part["shards"].items()}
+        for name, part in m["parts"].items()
+    }
 
 
 def test_resumed_generation_equals_uninterrupted(tmp_path):
@@ -68,8 +70,17 @@ def test_counts_split_and_labels(tmp_path):
 
 def test_rollout_part_is_added_beside_the_initial_one(tmp_path):
     generate(DatagenConfig(samples=20, shard_size=20, team_size=4), tmp_path)
-    part = generate(DatagenConfig(samples=30, shard_size=15, team_size=4,
-                                  rollout_policy="random", round=1, record_every=10), tmp_path)
+    part = generate(
+        DatagenConfig(
+            samples=30,
+            shard_size=15,
+            team_size=4,
+            rollout_policy="random",
+            round=1,
+            record_every=10,
+        ),
+        tmp_path,
+    )
     assert part["totals"]["samples"] == 30
     assert set(read_manifest(tmp_path)["parts"]) == {"initial-n4", "rollout1-n4"}
     states = load_split(tmp_path, "train")
@@ -108,7 +119,11 @@ def test_temporaries_left_by_a_killed_run_are_removed(tmp_path):
     tmp_path.joinpath(".results.csv.0abc1234.tmp").write_text("another command's")
     generate(config, tmp_path)
     assert sorted(p.name for p in tmp_path.iterdir()) == [
-        ".results.csv.0abc1234.tmp", "initial-n3-00000.npz", "initial-n3-00001.npz", MANIFEST]
+        ".results.csv.0abc1234.tmp",
+        "initial-n3-00000.npz",
+        "initial-n3-00001.npz",
+        MANIFEST,
+    ]
 
 
 def test_without_ray_the_error_says_how_to_install_it(tmp_path, monkeypatch):
@@ -120,8 +135,20 @@ def test_without_ray_the_error_says_how_to_install_it(tmp_path, monkeypatch):
 
 def test_address_needs_the_ray_backend(tmp_path, capsys):
     out = tmp_path / "d"
-    code = main(["generate", "--samples", "10", "--team-size", "3", "--out", str(out),
-                 "--address", "ray://nowhere:10001", "--no-progress"])
+    code = main(
+        [
+            "generate",
+            "--samples",
+            "10",
+            "--team-size",
+            "3",
+            "--out",
+            str(out),
+            "--address",
+            "ray://nowhere:10001",
+            "--no-progress",
+        ]
+    )
     assert code == 2
     assert "--backend ray" in capsys.readouterr().err
     assert not out.exists()
@@ -129,8 +156,9 @@ def test_address_needs_the_ray_backend(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_ray_and_the_process_pool_write_identical_shards(tmp_path):
-    pytest.importorskip("ray", reason="Ray is an optional extra: pip install "
-                                      "'perimeter-defense[ray]'")
+    pytest.importorskip(
+        "ray", reason="Ray is an optional extra: pip install 'perimeter-defense[ray]'"
+    )
     config = DatagenConfig(samples=40, shard_size=10, team_size=4, seed=2)
     generate(config, tmp_path / "local", workers=2)
     generate(config, tmp_path / "ray", workers=2, backend="ray")

@@ -17,8 +17,7 @@ from perimeter_defense.cli import main
 from perimeter_defense.errors import PerimeterDefenseError
 from perimeter_defense.scenarios import sample_scenario
 
-SMALL = ev.EvaluationConfig(policies=("expert", "greedy", "random"), sizes=(2, 5), trials=2,
-                            seed=3)
+SMALL = ev.EvaluationConfig(policies=("expert", "greedy", "random"), sizes=(2, 5), trials=2, seed=3)
 
 
 def _comparable(rows):
@@ -30,11 +29,11 @@ def test_cells_pair_every_policy_on_the_same_seeded_scenarios():
     assert len(cells) == 3 * 2 * 2
     for cell in cells:
         assert cell.seed == SMALL.seed + cell.trial
-    by_policy = {p: [(c.team_size, c.seed) for c in cells if c.policy == p]
-                 for p in SMALL.policies}
+    by_policy = {p: [(c.team_size, c.seed) for c in cells if c.policy == p] for p in SMALL.policies}
     assert len({tuple(v) for v in by_policy.values()}) == 1
     assert {c.replan_every for c in cells if c.policy == "expert"} == {
-        ev.DEFAULT_REPLAN_EVERY["expert"]}
+        ev.DEFAULT_REPLAN_EVERY["expert"]
+    }
     assert {c.replan_every for c in cells if c.policy == "random"} == {1}
     assert len({c.key for c in cells}) == len(cells)
 
@@ -48,14 +47,17 @@ def test_run_cell_plays_the_seeded_scenario_and_is_reproducible():
     assert set(ev.ROW_FIELDS) <= set(a)
 
 
-@pytest.mark.parametrize("kwargs, match", [
-    ({"policies": ("expert", "nope")}, "nope"),
-    ({"sizes": (2, 0)}, "team sizes"),
-    ({"sizes": (2, 2)}, "repeat"),
-    ({"trials": 0}, "trials"),
-    ({"intruder_strategy": "sneaky"}, "sneaky"),
-    ({"scenario": "moon"}, "moon"),
-])
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"policies": ("expert", "nope")}, "nope"),
+        ({"sizes": (2, 0)}, "team sizes"),
+        ({"sizes": (2, 2)}, "repeat"),
+        ({"trials": 0}, "trials"),
+        ({"intruder_strategy": "sneaky"}, "sneaky"),
+        ({"scenario": "moon"}, "moon"),
+    ],
+)
 def test_bad_configurations_fail_before_any_game(tmp_path, kwargs, match):
     with pytest.raises(PerimeterDefenseError, match=match):
         config = ev.EvaluationConfig(**{"policies": ("expert",), "sizes": (2,), **kwargs})
@@ -78,7 +80,8 @@ def test_evaluate_writes_tidy_results_and_the_resolved_configuration(tmp_path):
     csv_rows = ev.load_rows(tmp_path / "results.csv")
     assert _comparable(json_rows) == _comparable(result.rows) == _comparable(csv_rows)
     assert [(r["policy"], r["team_size"], r["trial"]) for r in result.rows] == [
-        (c.policy, c.team_size, c.trial) for c in ev.make_cells(SMALL)]
+        (c.policy, c.team_size, c.trial) for c in ev.make_cells(SMALL)
+    ]
     config = json.loads((tmp_path / "config.json").read_text())
     assert config["evaluation"]["replan_every"]["expert"] == ev.DEFAULT_REPLAN_EVERY["expert"]
     assert config["game"]["intruder_strategy"] == "matched"
@@ -121,11 +124,28 @@ def _log_keys(path: Path) -> list[str]:
 @pytest.mark.slow
 def test_a_killed_evaluate_resumes_and_finishes_every_cell_exactly_once(tmp_path):
     out = tmp_path / "run"
-    args = [sys.executable, "-m", "perimeter_defense.cli", "evaluate", "--policies",
-            "expert,greedy,random", "--sizes", "2,4,8", "--trials", "2", "--seed", "5",
-            "--workers", "2", "--no-progress", "--out", str(out)]
-    proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                            start_new_session=True)
+    args = [
+        sys.executable,
+        "-m",
+        "perimeter_defense.cli",
+        "evaluate",
+        "--policies",
+        "expert,greedy,random",
+        "--sizes",
+        "2,4,8",
+        "--trials",
+        "2",
+        "--seed",
+        "5",
+        "--workers",
+        "2",
+        "--no-progress",
+        "--out",
+        str(out),
+    ]
+    proc = subprocess.Popen(
+        args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
+    )
     log = out / ev.RESULTS_LOG
     deadline = time.monotonic() + 60
     try:
@@ -144,16 +164,18 @@ def test_a_killed_evaluate_resumes_and_finishes_every_cell_exactly_once(tmp_path
     keys = _log_keys(log)
     assert len(keys) == len(set(keys)) == 18
     resumed = ev.load_rows(out / "results.json")
-    config = ev.EvaluationConfig(policies=("expert", "greedy", "random"), sizes=(2, 4, 8),
-                                 trials=2, seed=5)
+    config = ev.EvaluationConfig(
+        policies=("expert", "greedy", "random"), sizes=(2, 4, 8), trials=2, seed=5
+    )
     fresh = ev.evaluate(config, None, workers=1, progress=False)
     assert _comparable(resumed) == _comparable(fresh.rows)
 
 
 @pytest.mark.slow
 def test_ray_and_the_process_pool_give_identical_rows():
-    pytest.importorskip("ray", reason="Ray is an optional extra: pip install "
-                                      "'perimeter-defense[ray]'")
+    pytest.importorskip(
+        "ray", reason="Ray is an optional extra: pip install 'perimeter-defense[ray]'"
+    )
     config = ev.EvaluationConfig(policies=("expert", "random"), sizes=(2, 4), trials=2)
     local = ev.evaluate(config, None, backend="local", workers=2, progress=False)
     remote = ev.evaluate(config, None, backend="ray", workers=2, progress=False)
@@ -163,14 +185,19 @@ def test_ray_and_the_process_pool_give_identical_rows():
 def test_without_ray_the_error_says_how_to_install_it(monkeypatch):
     monkeypatch.setitem(sys.modules, "ray", None)  # import ray raises ImportError
     with pytest.raises(PerimeterDefenseError, match=r'pip install "perimeter-defense\[ray\]"'):
-        ev.evaluate(ev.EvaluationConfig(policies=("expert",), sizes=(2,), trials=1), None,
-                    backend="ray", progress=False)
+        ev.evaluate(
+            ev.EvaluationConfig(policies=("expert",), sizes=(2,), trials=1),
+            None,
+            backend="ray",
+            progress=False,
+        )
 
 
 def test_address_needs_the_ray_backend():
     with pytest.raises(PerimeterDefenseError, match="--backend ray"):
-        ev.execute(ev.run_cell, [ev.Cell("expert", 2, 0)], lambda k, r: None,
-                   address="ray://nowhere:1")
+        ev.execute(
+            ev.run_cell, [ev.Cell("expert", 2, 0)], lambda k, r: None, address="ray://nowhere:1"
+        )
 
 
 @pytest.mark.slow
@@ -180,8 +207,6 @@ def test_replanning_every_few_steps_gives_the_same_captures(policy, games):
     the game re-plans at every event, so the evaluation default agrees with re-planning at
     every step (measured: expert 20/20 and greedy 20/20 games identical at N = 10)."""
     k = ev.DEFAULT_REPLAN_EVERY[policy]
-    every = [ev.run_cell(ev.Cell(policy, 10, s, replan_every=1))["captures"]
-             for s in range(games)]
-    sparse = [ev.run_cell(ev.Cell(policy, 10, s, replan_every=k))["captures"]
-              for s in range(games)]
+    every = [ev.run_cell(ev.Cell(policy, 10, s, replan_every=1))["captures"] for s in range(games)]
+    sparse = [ev.run_cell(ev.Cell(policy, 10, s, replan_every=k))["captures"] for s in range(games)]
     assert sparse == every

@@ -93,8 +93,13 @@ def test_missing_payoffs_or_channels_are_errors():
     with pytest.raises(PerimeterDefenseError):
         learning_inputs(obs, sc.radius, None, da, FeatureConfig(payoff_feature=True))
     with pytest.raises(PerimeterDefenseError):
-        assemble_inputs(obs.intruder_features, obs.candidate_mask, obs.defender_features,
-                        obs.neighbour_mask, FeatureConfig(payoff_feature=True))
+        assemble_inputs(
+            obs.intruder_features,
+            obs.candidate_mask,
+            obs.defender_features,
+            obs.neighbour_mask,
+            FeatureConfig(payoff_feature=True),
+        )
 
 
 def test_local_candidate_payoffs_equal_the_full_matrix_ones():

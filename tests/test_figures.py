@@ -17,8 +17,16 @@ def _rows(**extra):
     for policy in ("gnn", "greedy"):
         for n in (2, 4, 20):
             for seed, captures in ((0, 1), (1, 2)):
-                rows.append({"policy": policy, "team_size": n, "n_intruders": n, "seed": seed,
-                             "captures": min(captures, n), **extra})
+                rows.append(
+                    {
+                        "policy": policy,
+                        "team_size": n,
+                        "n_intruders": n,
+                        "seed": seed,
+                        "captures": min(captures, n),
+                        **extra,
+                    }
+                )
     return rows
 
 
@@ -56,12 +64,15 @@ def test_top_views_of_toy_games_and_of_the_same_game_under_several_policies():
 
 
 def test_sample_efficiency_by_demonstration_count():
-    rows = [{**r, "demonstrations": d} for d in (100, 1000) for r in _rows()
-            if r["policy"] == "gnn"]
+    rows = [
+        {**r, "demonstrations": d} for d in (100, 1000) for r in _rows() if r["policy"] == "gnn"
+    ]
     fig = figures.plot_sample_efficiency(rows)
     _renders(fig)
     assert [line.get_label() for line in fig.axes[0].get_lines()] == [
-        "100 training states", "1,000 training states"]
+        "100 training states",
+        "1,000 training states",
+    ]
 
 
 def test_fraction_by_radius_and_by_intruders_sensed():

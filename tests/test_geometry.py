@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import random_pairs
 
+from conftest import random_pairs
 from perimeter_defense import PerimeterDefenseError, breaching_azimuths, payoff_matrix
 from perimeter_defense.geometry import (
     radial_payoff_bound,
@@ -23,7 +23,12 @@ def dense_grid_optimum(defenders, intruders, radius=1.0, nu=1.0, points=20001):
     half = np.arccos(np.clip(radius / r, -1, 1))
     theta = psi[:, None] + np.linspace(-1, 1, points)[None, :] * half[:, None]
     tau_d = radius * np.arccos(np.cos(defenders[:, 1])[:, None] * np.cos(theta))
-    tau_a = np.sqrt(r[:, None] ** 2 + radius**2 - 2 * r[:, None] * radius * np.cos(psi[:, None] - theta)) / nu
+    tau_a = (
+        np.sqrt(
+            r[:, None] ** 2 + radius**2 - 2 * r[:, None] * radius * np.cos(psi[:, None] - theta)
+        )
+        / nu
+    )
     p = tau_d - tau_a
     k = np.argmax(p, axis=1)
     return wrap_angle(defenders[:, 0] + theta[np.arange(len(k)), k]), p.max(axis=1), p
@@ -85,8 +90,9 @@ def test_intruder_on_the_circle_breaches_where_it_stands():
 
 
 def test_near_circle_breaching_angle_tends_to_the_intruder_azimuth():
-    theta, _ = solve_pairs(np.array([[0.0, 0.1]]), np.array([[1.0 + 1e-9, 0.3]]) / np.hypot(1, 0.3)
-                           * (1 + 1e-7), 1.0)
+    theta, _ = solve_pairs(
+        np.array([[0.0, 0.1]]), np.array([[1.0 + 1e-9, 0.3]]) / np.hypot(1, 0.3) * (1 + 1e-7), 1.0
+    )
     np.testing.assert_allclose(theta, [np.arctan2(0.3, 1.0)], atol=1e-3)
 
 
@@ -185,7 +191,9 @@ def test_negative_payoffs_equal_the_full_matrix_where_negative(rng):
     allowed = rng.random((2, 40, 40)) < 0.8
     full = np.where(allowed, payoff_matrix(s.defenders, s.intruders, s.radius), np.inf)
     fast = negative_payoffs(s.defenders, s.intruders, allowed, s.radius)
-    np.testing.assert_array_equal(np.where(fast < 0, fast, np.inf), np.where(full < 0, full, np.inf))
+    np.testing.assert_array_equal(
+        np.where(fast < 0, fast, np.inf), np.where(full < 0, full, np.inf)
+    )
 
 
 @pytest.mark.parametrize("nu", [0.3, 0.8, 1.0])

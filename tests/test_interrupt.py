@@ -71,8 +71,9 @@ def _kill_and_resume(
         before = progress()
         # stderr to a file, not a pipe: a killed command must never block on a full pipe
         with tempfile.TemporaryFile("w+") as err:
-            proc = subprocess.Popen(argv(), stdout=subprocess.DEVNULL, stderr=err, env=ENV,
-                                    start_new_session=True)
+            proc = subprocess.Popen(
+                argv(), stdout=subprocess.DEVNULL, stderr=err, env=ENV, start_new_session=True
+            )
             _kill_after_progress(proc, progress, before, rng.uniform(0.0, spread))
             err.seek(0)
             message = err.read()
@@ -89,8 +90,9 @@ def _kill_and_resume(
     assert finished()
 
 
-def _kill_after_progress(proc: subprocess.Popen, progress: Callable[[], int], before: int,
-                         delay: float) -> None:
+def _kill_after_progress(
+    proc: subprocess.Popen, progress: Callable[[], int], before: int, delay: float
+) -> None:
     """Wait until ``progress()`` passes ``before`` (or the command ends), then ``delay`` more
     seconds, then SIGKILL the command's process group (the command and its workers)."""
     deadline = time.monotonic() + 60
@@ -119,19 +121,34 @@ def _manifest_shards(folder: Path) -> int:
 
 @pytest.mark.slow
 def test_killed_generate_resumes_to_the_same_shards(tmp_path, record_property):
-    args = ["generate", "--samples", "3200", "--shard-size", "200", "--team-size", "20",
-            "--seed", "3", "--workers", "2", "--no-progress"]
+    args = [
+        "generate",
+        "--samples",
+        "3200",
+        "--shard-size",
+        "200",
+        "--team-size",
+        "20",
+        "--seed",
+        "3",
+        "--workers",
+        "2",
+        "--no-progress",
+    ]
     full, cut = tmp_path / "full", tmp_path / "cut"
     seconds = _timed_reference([*args, "--out", str(full)])
     manifest = json.loads((full / MANIFEST).read_text())
     n_shards = len(manifest["parts"]["initial-n20"]["shards"])
     assert n_shards == 16
 
-    _kill_and_resume(lambda: _command(*args, "--out", str(cut)),
-                     progress=lambda: _manifest_shards(cut),
-                     finished=lambda: _manifest_shards(cut) == n_shards,
-                     spread=seconds / (3 * KILLS), rng=np.random.default_rng(SEED),
-                     record_property=record_property)
+    _kill_and_resume(
+        lambda: _command(*args, "--out", str(cut)),
+        progress=lambda: _manifest_shards(cut),
+        finished=lambda: _manifest_shards(cut) == n_shards,
+        spread=seconds / (3 * KILLS),
+        rng=np.random.default_rng(SEED),
+        record_property=record_property,
+    )
 
     assert json.loads((cut / MANIFEST).read_text()) == manifest
     assert sorted(p.name for p in cut.iterdir()) == sorted(p.name for p in full.iterdir())
@@ -163,8 +180,20 @@ def test_killed_train_resumes_to_the_same_weights_and_metrics(tmp_path, record_p
     data = tmp_path / "data"
     generate(DatagenConfig(samples=600, shard_size=300, team_size=4, seed=1), data, workers=2)
     epochs = 8
-    args = ["train", "--data", str(data), "--epochs", str(epochs), "--batch-size", "8",
-            "--hops", "2", "--seed", "5", "--no-progress"]
+    args = [
+        "train",
+        "--data",
+        str(data),
+        "--epochs",
+        str(epochs),
+        "--batch-size",
+        "8",
+        "--hops",
+        "2",
+        "--seed",
+        "5",
+        "--no-progress",
+    ]
     full, cut = tmp_path / "full", tmp_path / "cut"
     seconds = _timed_reference([*args, "--out", str(full)])
 
@@ -172,10 +201,14 @@ def test_killed_train_resumes_to_the_same_weights_and_metrics(tmp_path, record_p
         resume = ["--resume"] if (cut / "last.pt").exists() else []
         return _command(*args, "--out", str(cut), *resume)
 
-    _kill_and_resume(argv, progress=lambda: _epochs_logged(cut),
-                     finished=lambda: _epochs_saved(cut) == epochs,
-                     spread=seconds / (3 * KILLS), rng=np.random.default_rng(SEED + 1),
-                     record_property=record_property)
+    _kill_and_resume(
+        argv,
+        progress=lambda: _epochs_logged(cut),
+        finished=lambda: _epochs_saved(cut) == epochs,
+        spread=seconds / (3 * KILLS),
+        rng=np.random.default_rng(SEED + 1),
+        record_property=record_property,
+    )
 
     assert _metric_rows(cut / "metrics.csv") == _metric_rows(full / "metrics.csv")
     assert len(_metric_rows(cut / "metrics.csv")) == epochs
@@ -200,19 +233,37 @@ def _log_keys(path: Path) -> list[str]:
 
 @pytest.mark.slow
 def test_killed_evaluate_resumes_to_every_cell_exactly_once(tmp_path, record_property):
-    args = ["evaluate", "--policies", "expert,greedy,random", "--sizes", "2,4,6", "--trials",
-            "2", "--seed", "7", "--workers", "2", "--no-progress"]
+    args = [
+        "evaluate",
+        "--policies",
+        "expert,greedy,random",
+        "--sizes",
+        "2,4,6",
+        "--trials",
+        "2",
+        "--seed",
+        "7",
+        "--workers",
+        "2",
+        "--no-progress",
+    ]
     full, cut = tmp_path / "full", tmp_path / "cut"
     seconds = _timed_reference([*args, "--out", str(full)])
-    cells = ev.make_cells(ev.EvaluationConfig(policies=("expert", "greedy", "random"),
-                                              sizes=(2, 4, 6), trials=2, seed=7))
+    cells = ev.make_cells(
+        ev.EvaluationConfig(
+            policies=("expert", "greedy", "random"), sizes=(2, 4, 6), trials=2, seed=7
+        )
+    )
     log = cut / ev.RESULTS_LOG
 
-    _kill_and_resume(lambda: _command(*args, "--out", str(cut)),
-                     progress=lambda: len(_log_keys(log)),
-                     finished=lambda: len(set(_log_keys(log))) == len(cells),
-                     spread=seconds / (3 * KILLS), rng=np.random.default_rng(SEED + 2),
-                     record_property=record_property)
+    _kill_and_resume(
+        lambda: _command(*args, "--out", str(cut)),
+        progress=lambda: len(_log_keys(log)),
+        finished=lambda: len(set(_log_keys(log))) == len(cells),
+        spread=seconds / (3 * KILLS),
+        rng=np.random.default_rng(SEED + 2),
+        record_property=record_property,
+    )
 
     keys = _log_keys(log)
     assert len(keys) == len(set(keys)) == len(cells)

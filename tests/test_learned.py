@@ -21,31 +21,157 @@ def _valid_targets(game, targets):
 
 def test_generate_train_simulate_end_to_end(tmp_path, capsys):
     data, run = tmp_path / "data", tmp_path / "run"
-    assert cli.main(["generate", "--samples", "60", "--team-size", "4", "--out", str(data),
-                     "--shard-size", "30", "--workers", "1", "--no-progress"]) == 0
+    assert (
+        cli.main(
+            [
+                "generate",
+                "--samples",
+                "60",
+                "--team-size",
+                "4",
+                "--out",
+                str(data),
+                "--shard-size",
+                "30",
+                "--workers",
+                "1",
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     assert "masked out of the loss" in capsys.readouterr().out
-    assert cli.main(["generate", "--samples", "20", "--team-size", "4", "--out", str(data),
-                     "--workers", "1", "--dagger-policy", "random", "--no-progress"]) == 0
-    assert cli.main(["train", "--data", str(data), "--model", "gnn", "--out", str(run),
-                     "--epochs", "2", "--batch-size", "8", "--hops", "2", "--no-progress",
-                     "--export", str(tmp_path / "small.pt")]) == 0
-    assert cli.main(["train", "--data", str(data), "--model", "gnn", "--out", str(run),
-                     "--epochs", "2", "--batch-size", "8", "--hops", "2", "--no-progress",
-                     "--resume"]) == 0
+    assert (
+        cli.main(
+            [
+                "generate",
+                "--samples",
+                "20",
+                "--team-size",
+                "4",
+                "--out",
+                str(data),
+                "--workers",
+                "1",
+                "--dagger-policy",
+                "random",
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
+    assert (
+        cli.main(
+            [
+                "train",
+                "--data",
+                str(data),
+                "--model",
+                "gnn",
+                "--out",
+                str(run),
+                "--epochs",
+                "2",
+                "--batch-size",
+                "8",
+                "--hops",
+                "2",
+                "--no-progress",
+                "--export",
+                str(tmp_path / "small.pt"),
+            ]
+        )
+        == 0
+    )
+    assert (
+        cli.main(
+            [
+                "train",
+                "--data",
+                str(data),
+                "--model",
+                "gnn",
+                "--out",
+                str(run),
+                "--epochs",
+                "2",
+                "--batch-size",
+                "8",
+                "--hops",
+                "2",
+                "--no-progress",
+                "--resume",
+            ]
+        )
+        == 0
+    )
     capsys.readouterr()
-    assert cli.main(["simulate", "--policy", "gnn", "--checkpoint", str(tmp_path / "small.pt"),
-                     "--team-size", "4", "--games", "2", "--json", "--no-progress"]) == 0
+    assert (
+        cli.main(
+            [
+                "simulate",
+                "--policy",
+                "gnn",
+                "--checkpoint",
+                str(tmp_path / "small.pt"),
+                "--team-size",
+                "4",
+                "--games",
+                "2",
+                "--json",
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     assert '"policy": "gnn"' in capsys.readouterr().out
-    assert cli.main(["simulate", "--policy", "mlp", "--checkpoint", str(run / "best.pt"),
-                     "--team-size", "4", "--no-progress"]) == 2  # a gnn checkpoint
+    assert (
+        cli.main(
+            [
+                "simulate",
+                "--policy",
+                "mlp",
+                "--checkpoint",
+                str(run / "best.pt"),
+                "--team-size",
+                "4",
+                "--no-progress",
+            ]
+        )
+        == 2
+    )  # a gnn checkpoint
 
 
 def test_bad_cli_input_is_a_one_line_error(tmp_path, capsys):
-    assert cli.main(["train", "--data", str(tmp_path / "none"), "--out", str(tmp_path / "r"),
-                     "--no-progress"]) == 2
+    assert (
+        cli.main(
+            [
+                "train",
+                "--data",
+                str(tmp_path / "none"),
+                "--out",
+                str(tmp_path / "r"),
+                "--no-progress",
+            ]
+        )
+        == 2
+    )
     assert "error" in capsys.readouterr().err
-    assert cli.main(["generate", "--samples", "5", "--out", str(tmp_path / "d"),
-                     "--dagger-round", "2", "--no-progress"]) == 2
+    assert (
+        cli.main(
+            [
+                "generate",
+                "--samples",
+                "5",
+                "--out",
+                str(tmp_path / "d"),
+                "--dagger-round",
+                "2",
+                "--no-progress",
+            ]
+        )
+        == 2
+    )
 
 
 @pytest.mark.parametrize("cls", [GNNPolicy, MLPPolicy])
@@ -61,8 +187,9 @@ def test_shipped_policies_give_valid_targets_at_every_size(cls):
 
 def test_learned_policies_are_registered_and_play():
     assert {"gnn", "mlp"} <= set(policy_names())
-    result = play(sample_scenario(6, seed=1, games=2), make_policy("gnn"),
-                  GameConfig(replan_every=5))
+    result = play(
+        sample_scenario(6, seed=1, games=2), make_policy("gnn"), GameConfig(replan_every=5)
+    )
     assert (result.captures + result.intrusions + result.unresolved == 6).all()
     with pytest.raises(PerimeterDefenseError):
         make_policy("gnn", checkpoint="/nonexistent/gnn.pt")

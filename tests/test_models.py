@@ -61,8 +61,11 @@ def test_sparse_block_diagonal_equals_padded_dense_batches():
     model = build_model(ModelConfig(hops=2)).eval()
     batch = pad_games(xs, shifts, masks)
     dense = model(batch.x, batch.shift, batch.candidate_mask)
-    flat = model(torch.from_numpy(np.concatenate(xs)), block_diagonal_shift(shifts),
-                 torch.from_numpy(np.concatenate(masks)))
+    flat = model(
+        torch.from_numpy(np.concatenate(xs)),
+        block_diagonal_shift(shifts),
+        torch.from_numpy(np.concatenate(masks)),
+    )
     torch.testing.assert_close(dense[batch.valid], flat, atol=1e-5, rtol=1e-5)
 
 
@@ -107,7 +110,8 @@ def test_mlp_does_not_communicate():
     b = model(x, torch.rand(1, 6, 6), m)
     torch.testing.assert_close(a, b)
     assert sum(p.numel() for p in model.parameters()) < sum(
-        p.numel() for p in build_model(ModelConfig(kind="gnn", hops=3)).parameters())
+        p.numel() for p in build_model(ModelConfig(kind="gnn", hops=3)).parameters()
+    )
 
 
 def test_bad_model_config_is_an_error():

@@ -31,14 +31,17 @@ def test_neighbours_split_a_shared_first_choice():
     priority = np.array([[[0.6, 0.4], [0.9, 0.1]]])
     allowed = np.ones_like(candidates, dtype=bool)
     linked = np.array([[[0, 1], [1, 0]]], dtype=bool)
-    np.testing.assert_array_equal(resolve_conflicts(candidates, allowed, priority, linked, 1),
-                                  [[1, 0]])
+    np.testing.assert_array_equal(
+        resolve_conflicts(candidates, allowed, priority, linked, 1), [[1, 0]]
+    )
     # defenders that cannot talk keep the clash
     np.testing.assert_array_equal(
-        resolve_conflicts(candidates, allowed, priority, np.zeros_like(linked), 3), [[0, 0]])
+        resolve_conflicts(candidates, allowed, priority, np.zeros_like(linked), 3), [[0, 0]]
+    )
     # no rounds: every defender takes its own best
-    np.testing.assert_array_equal(resolve_conflicts(candidates, allowed, priority, linked, 0),
-                                  [[0, 0]])
+    np.testing.assert_array_equal(
+        resolve_conflicts(candidates, allowed, priority, linked, 0), [[0, 0]]
+    )
 
 
 def test_a_defender_with_nothing_left_keeps_its_first_choice_and_empty_ones_hold():
@@ -46,11 +49,17 @@ def test_a_defender_with_nothing_left_keeps_its_first_choice_and_empty_ones_hold
     allowed = np.array([[[True, False], [True, False], [False, False]]])
     priority = np.array([[[0.5, 0.0], [0.7, 0.0], [0.0, 0.0]]])
     linked = np.ones((1, 3, 3), dtype=bool)
-    np.testing.assert_array_equal(resolve_conflicts(candidates, allowed, priority, linked, 2),
-                                  [[0, 0, -1]])
+    np.testing.assert_array_equal(
+        resolve_conflicts(candidates, allowed, priority, linked, 2), [[0, 0, -1]]
+    )
 
 
 def test_negative_rounds_are_an_error():
     with pytest.raises(PerimeterDefenseError, match="-1"):
-        resolve_conflicts(np.zeros((1, 1, 1), int), np.ones((1, 1, 1), bool),
-                          np.ones((1, 1, 1)), np.zeros((1, 1, 1), bool), -1)
+        resolve_conflicts(
+            np.zeros((1, 1, 1), int),
+            np.ones((1, 1, 1), bool),
+            np.ones((1, 1, 1)),
+            np.zeros((1, 1, 1), bool),
+            -1,
+        )

@@ -51,11 +51,13 @@ def test_observation_matches_the_per_defender_loop(n, m):
             assert got == expected
             assert obs.neighbours[b, i][obs.neighbour_mask[b, i]].tolist() == neighbours[i]
             for slot, j in enumerate(got):
-                rel = wrap_angle(np.arctan2(s.intruders[b, j, 1], s.intruders[b, j, 0])
-                                 - s.defenders[b, i, 0])
+                rel = wrap_angle(
+                    np.arctan2(s.intruders[b, j, 1], s.intruders[b, j, 0]) - s.defenders[b, i, 0]
+                )
                 r = np.hypot(*s.intruders[b, j]) / s.radius
-                np.testing.assert_allclose(obs.intruder_features[b, i, slot],
-                                           [rel, s.defenders[b, i, 1], r])
+                np.testing.assert_allclose(
+                    obs.intruder_features[b, i, slot], [rel, s.defenders[b, i, 1], r]
+                )
         # adjacency: symmetric, an edge where either end keeps the other
         a = obs.adjacency[b]
         np.testing.assert_array_equal(a, a.T)
@@ -79,7 +81,9 @@ def test_padding_and_dead_agents_are_masked():
 
 def test_shift_operator_is_symmetrically_normalised():
     s = sample_scenario(40, seed=2)
-    obs = observe(s.defenders, s.intruders, s.radius, np.ones((1, 40), bool), np.ones((1, 40), bool))
+    obs = observe(
+        s.defenders, s.intruders, s.radius, np.ones((1, 40), bool), np.ones((1, 40), bool)
+    )
     a, shift = obs.adjacency[0], obs.shift[0]
     degree = a.sum(1)
     for i, j in zip(*np.nonzero(a)):
@@ -100,7 +104,9 @@ def test_field_of_view_faces_outward():
 
 def test_khop_reaches_further_with_more_hops():
     s = sample_scenario(30, seed=4)
-    obs = observe(s.defenders, s.intruders, s.radius, np.ones((1, 30), bool), np.ones((1, 30), bool))
+    obs = observe(
+        s.defenders, s.intruders, s.radius, np.ones((1, 30), bool), np.ones((1, 30), bool)
+    )
     own = perceived(obs)
     counts = [khop_perceived(obs, k).sum() for k in range(4)]
     assert counts[0] == own.sum()
@@ -109,8 +115,14 @@ def test_khop_reaches_further_with_more_hops():
 
 
 @pytest.mark.parametrize(
-    "kwargs", [{"field_of_view": 0.0}, {"sensing_range": -1.0}, {"n_intruder_features": 0},
-               {"hops": -1}, {"communication_range": float("nan")}]
+    "kwargs",
+    [
+        {"field_of_view": 0.0},
+        {"sensing_range": -1.0},
+        {"n_intruder_features": 0},
+        {"hops": -1},
+        {"communication_range": float("nan")},
+    ],
 )
 def test_bad_perception_settings_are_rejected(kwargs):
     with pytest.raises(PerimeterDefenseError):

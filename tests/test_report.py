@@ -10,15 +10,35 @@ from perimeter_defense import report
 from perimeter_defense.cli import main
 from perimeter_defense.errors import PerimeterDefenseError
 
-FIGURES = ("fig5_fraction_by_team_size", "fig6_top_views", "fig7_endgames",
-           "fig8_sample_efficiency", "fig9_fraction_by_radius", "fig10_fraction_by_sensed")
+FIGURES = (
+    "fig5_fraction_by_team_size",
+    "fig6_top_views",
+    "fig7_endgames",
+    "fig8_sample_efficiency",
+    "fig9_fraction_by_radius",
+    "fig10_fraction_by_sensed",
+)
 
 
 @pytest.mark.slow
 def test_reproduce_quick_at_toy_size_writes_every_section(tmp_path):
     out = tmp_path / "report"
-    assert main(["reproduce", "--quick", "--sizes", "2,4", "--trials", "1", "--out", str(out),
-                 "--no-progress"]) == 0
+    assert (
+        main(
+            [
+                "reproduce",
+                "--quick",
+                "--sizes",
+                "2,4",
+                "--trials",
+                "1",
+                "--out",
+                str(out),
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     text = (out / "REPORT.md").read_text()
     for section in ("## Claims", "## Tables", "## Figures", "## Run"):
         assert section in text
@@ -39,8 +59,15 @@ def _main_rows(fractions: dict[str, dict[int, float]], trials: int = 2):
     for policy, by_n in fractions.items():
         for n, f in by_n.items():
             for seed in range(trials):
-                rows.append({"policy": policy, "team_size": n, "n_intruders": n, "seed": seed,
-                             "captures": round(f * n)})
+                rows.append(
+                    {
+                        "policy": policy,
+                        "team_size": n,
+                        "n_intruders": n,
+                        "seed": seed,
+                        "captures": round(f * n),
+                    }
+                )
     return rows
 
 
@@ -52,15 +79,42 @@ def test_claims_are_decided_by_the_numbers():
         "random": {10: 0.3, 20: 0.3, 60: 0.3},
         "mlp": {10: 0.4, 20: 0.3, 60: 0.2},
     }
-    demos = [{"policy": "gnn", "team_size": 10, "n_intruders": 10, "seed": 0,
-              "captures": c, "demonstrations": d} for d, c in ((100, 3), (1000, 5))]
-    radius = [{"policy": "gnn", "team_size": 40, "n_intruders": 40, "seed": 0, "captures": c,
-               "radius": r} for r, c in ((2.0, 20), (16.0, 1))]
-    sensed = [{"policy": "gnn", "team_size": 10, "n_intruders": 10, "seed": 0, "captures": c,
-               "n_intruder_features": k} for k, c in ((1, 6), (10, 4))]
+    demos = [
+        {
+            "policy": "gnn",
+            "team_size": 10,
+            "n_intruders": 10,
+            "seed": 0,
+            "captures": c,
+            "demonstrations": d,
+        }
+        for d, c in ((100, 3), (1000, 5))
+    ]
+    radius = [
+        {"policy": "gnn", "team_size": 40, "n_intruders": 40, "seed": 0, "captures": c, "radius": r}
+        for r, c in ((2.0, 20), (16.0, 1))
+    ]
+    sensed = [
+        {
+            "policy": "gnn",
+            "team_size": 10,
+            "n_intruders": 10,
+            "seed": 0,
+            "captures": c,
+            "n_intruder_features": k,
+        }
+        for k, c in ((1, 6), (10, 4))
+    ]
     claims = report.check_claims(
-        {"main": _main_rows(fractions), "demonstrations": demos, "radius": radius,
-         "sensed": sensed}, {}, (1000, 0.5, 900))
+        {
+            "main": _main_rows(fractions),
+            "demonstrations": demos,
+            "radius": radius,
+            "sensed": sensed,
+        },
+        {},
+        (1000, 0.5, 900),
+    )
     assert claims[0].status == "holds"  # 0.83 of the expert at N = 10
     assert "10: 0.83" in claims[0].evidence
     assert claims[1].status == "holds"  # 1.25, 1.67, 1.25, ... all above 1

@@ -11,11 +11,17 @@ from perimeter_defense.evaluation import load_rows
 
 # policy, N, seed, captures; every game is N vs N
 GAMES = [
-    ("gnn", 2, 0, 1), ("gnn", 2, 1, 2),
-    ("expert", 2, 0, 2), ("expert", 2, 1, 2),
-    ("greedy", 2, 0, 1), ("greedy", 2, 1, 0),
-    ("gnn", 20, 0, 10), ("gnn", 20, 1, 12),
-    ("greedy", 20, 0, 8), ("greedy", 20, 1, 3), ("greedy", 20, 2, 20),  # seed 2: no gnn pair
+    ("gnn", 2, 0, 1),
+    ("gnn", 2, 1, 2),
+    ("expert", 2, 0, 2),
+    ("expert", 2, 1, 2),
+    ("greedy", 2, 0, 1),
+    ("greedy", 2, 1, 0),
+    ("gnn", 20, 0, 10),
+    ("gnn", 20, 1, 12),
+    ("greedy", 20, 0, 8),
+    ("greedy", 20, 1, 3),
+    ("greedy", 20, 2, 20),  # seed 2: no gnn pair
 ]
 
 
@@ -42,7 +48,8 @@ def test_absolute_accuracy_is_captures_over_n_with_mean_and_std_over_trials(rows
     greedy20 = _acc(rows, "greedy", 20)  # 0.4, 0.15, 1.0
     assert greedy20.absolute_mean == pytest.approx(31 / 60)
     assert greedy20.absolute_std == pytest.approx(
-        math.sqrt(((0.4 - 31 / 60) ** 2 + (0.15 - 31 / 60) ** 2 + (1.0 - 31 / 60) ** 2) / 3))
+        math.sqrt(((0.4 - 31 / 60) ** 2 + (0.15 - 31 / 60) ** 2 + (1.0 - 31 / 60) ** 2) / 3)
+    )
 
 
 def test_comparative_accuracy_is_a_ratio_of_total_captures_over_paired_trials(rows):
@@ -71,18 +78,26 @@ def test_tables_as_tidy_csv(rows, tmp_path):
     import csv
 
     lines = list(csv.DictReader(csv_path.open()))
-    hit = [r for r in lines if r["metric"] == "comparative" and r["other"] == "greedy"
-           and r["team_size"] == "20"]
+    hit = [
+        r
+        for r in lines
+        if r["metric"] == "comparative" and r["other"] == "greedy" and r["team_size"] == "20"
+    ]
     assert len(hit) == 1 and float(hit[0]["value"]) == pytest.approx(2.0)
     assert float(hit[0]["paper"]) == pytest.approx(1.13)
-    frac = [r for r in lines if r["metric"] == "fraction" and r["policy"] == "gnn"
-            and r["team_size"] == "2"]
+    frac = [
+        r
+        for r in lines
+        if r["metric"] == "fraction" and r["policy"] == "gnn" and r["team_size"] == "2"
+    ]
     assert float(frac[0]["value"]) == pytest.approx(0.75) and frac[0]["scale"] == "small"
 
 
 def test_a_policy_without_captures_gives_an_infinite_ratio():
-    rows = [{"policy": "gnn", "team_size": 4, "seed": 0, "captures": 2},
-            {"policy": "random", "team_size": 4, "seed": 0, "captures": 0}]
+    rows = [
+        {"policy": "gnn", "team_size": 4, "seed": 0, "captures": 2},
+        {"policy": "random", "team_size": 4, "seed": 0, "captures": 0},
+    ]
     (comp,) = tables.comparisons(rows)
     assert math.isinf(comp.ratio)
     assert "inf" in tables.tables_markdown(rows)

@@ -81,8 +81,9 @@ def execute(
         return
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
-    with ProcessPoolExecutor(max_workers=min(workers, len(items)),
-                             initializer=_worker_init) as pool:
+    with ProcessPoolExecutor(
+        max_workers=min(workers, len(items)), initializer=_worker_init
+    ) as pool:
         pending = {pool.submit(function, item): k for k, item in enumerate(items)}
         try:
             while pending:
@@ -110,8 +111,11 @@ def _execute_ray(function, items, on_result, workers, address) -> None:
         if address is not None:
             ray.init(address=address, log_to_driver=False)
         else:
-            ray.init(num_cpus=workers or os.cpu_count() or 1, include_dashboard=False,
-                     log_to_driver=False)
+            ray.init(
+                num_cpus=workers or os.cpu_count() or 1,
+                include_dashboard=False,
+                log_to_driver=False,
+            )
         started = True
     try:
         remote = ray.remote(num_cpus=1)(function)

@@ -162,9 +162,7 @@ def expert_section(quick: bool) -> Figures:
             partial(negative_payoffs, s.defenders, s.intruders, allowed, s.radius), repeat
         )
         match_s, _ = _timed(partial(expert_assignment, p[0]), repeat)
-        full_s, _ = _timed(
-            partial(payoff_matrix, s.defenders[0], s.intruders[0], s.radius), repeat
-        )
+        full_s, _ = _timed(partial(payoff_matrix, s.defenders[0], s.intruders[0], s.radius), repeat)
         figures[f"n{n}_payoff_s"] = payoff_s
         figures[f"n{n}_full_payoff_matrix_s"] = full_s
         figures[f"n{n}_pairs_solved_share"] = float(np.isfinite(p).mean())
@@ -267,8 +265,10 @@ def learned_section(quick: bool, sizes: tuple[int, ...] | None = None) -> Figure
     sizes = LEARNED_SIZES[_mode(quick)] if sizes is None else sizes
     figures: Figures = {}
     # big teams take long per call; their medians are stable with fewer repeats
-    groups = [(tuple(n for n in sizes if n < 1000), 3 if quick else 10),
-              (tuple(n for n in sizes if n >= 1000), 3)]
+    groups = [
+        (tuple(n for n in sizes if n < 1000), 3 if quick else 10),
+        (tuple(n for n in sizes if n >= 1000), 3),
+    ]
     for group, repeats in groups:
         if not group:
             continue
@@ -298,7 +298,7 @@ def _label_state_by_state(defenders, intruders, radius: float, config, pair_payo
 
     labels, statuses = [], []
     for k in range(defenders.shape[0]):
-        d, a = defenders[k:k + 1], intruders[k:k + 1]
+        d, a = defenders[k : k + 1], intruders[k : k + 1]
         alive_d = np.ones(d.shape[:2], dtype=bool)
         alive_a = np.ones(a.shape[:2], dtype=bool)
         obs = observe(d, a, radius, alive_d, alive_a, config.perception())
@@ -312,8 +312,9 @@ def _label_state_by_state(defenders, intruders, radius: float, config, pair_payo
     return np.stack(labels), np.stack(statuses)
 
 
-def datagen_section(quick: bool, samples: int | None = None,
-                    baseline_states: int | None = None) -> Figures:
+def datagen_section(
+    quick: bool, samples: int | None = None, baseline_states: int | None = None
+) -> Figures:
     """Demonstrations per second of dataset generation (initial states, files written), one
     worker and every core, against labelling the same states one at a time.
 
@@ -329,8 +330,9 @@ def datagen_section(quick: bool, samples: int | None = None,
     from .scenarios import ScenarioConfig, sample_scenario
 
     samples = DATAGEN_SAMPLES if samples is None else samples
-    baseline_states = DATAGEN_BASELINE_STATES[_mode(quick)] if baseline_states is None \
-        else baseline_states
+    baseline_states = (
+        DATAGEN_BASELINE_STATES[_mode(quick)] if baseline_states is None else baseline_states
+    )
     repeat = DATAGEN_REPEATS[_mode(quick)]
     n = DATAGEN_TEAM_SIZE
     workers = os.cpu_count() or 1
@@ -346,14 +348,22 @@ def datagen_section(quick: bool, samples: int | None = None,
     # the first states of the single-worker run, drawn as datagen draws them
     config = DatagenConfig(samples=samples, team_size=n, shard_size=samples)
     count = min(10 * baseline_states, samples)
-    s = sample_scenario(n, seed=config.scenario_seed(0), games=count,
-                        config=ScenarioConfig(name=config.scenario))
+    s = sample_scenario(
+        n, seed=config.scenario_seed(0), games=count, config=ScenarioConfig(name=config.scenario)
+    )
     alive = np.ones((count, n), dtype=bool)
     fast = label_states(s.defenders, s.intruders, alive, alive, s.radius, config)
 
     def scipy_matrix(d: np.ndarray, a: np.ndarray) -> np.ndarray:
-        return np.array([[solve_pair_scipy(d[i], a[j], s.radius, config.speed_ratio)[1]
-                          for j in range(a.shape[0])] for i in range(d.shape[0])])
+        return np.array(
+            [
+                [
+                    solve_pair_scipy(d[i], a[j], s.radius, config.speed_ratio)[1]
+                    for j in range(a.shape[0])
+                ]
+                for i in range(d.shape[0])
+            ]
+        )
 
     def numba_matrix(d: np.ndarray, a: np.ndarray) -> np.ndarray:
         return payoff_matrix(d, a, s.radius, config.speed_ratio)
@@ -370,11 +380,14 @@ def datagen_section(quick: bool, samples: int | None = None,
         "projected_10M_s_1_worker": PAPER_DEMONSTRATIONS / single["demonstrations_per_s"],
         "projected_10M_s_all_cores": PAPER_DEMONSTRATIONS / every_core["demonstrations_per_s"],
     }
-    for name, matrix, states in (("scipy", scipy_matrix, min(baseline_states, count)),
-                                 ("per_state", numba_matrix, count)):
+    for name, matrix, states in (
+        ("scipy", scipy_matrix, min(baseline_states, count)),
+        ("per_state", numba_matrix, count),
+    ):
         start = time.perf_counter()
-        label, status = _label_state_by_state(s.defenders[:states], s.intruders[:states],
-                                              s.radius, config, matrix)
+        label, status = _label_state_by_state(
+            s.defenders[:states], s.intruders[:states], s.radius, config, matrix
+        )
         seconds = time.perf_counter() - start
         per_s = float((status == LABELLED).sum()) / seconds
         figures[f"baseline_{name}_states"] = states
@@ -383,7 +396,8 @@ def datagen_section(quick: bool, samples: int | None = None,
         figures[f"speedup_vs_{name}_loop"] = single["demonstrations_per_s"] / per_s
         # accuracy beside speed: the same labels as the batched labelling
         figures[f"baseline_{name}_labels_agree"] = float(
-            np.mean((label == fast["label"][:states]) & (status == fast["status"][:states])))
+            np.mean((label == fast["label"][:states]) & (status == fast["status"][:states]))
+        )
     return figures
 
 
@@ -456,8 +470,10 @@ def evaluation_section(quick: bool, team_size: int | None = None) -> Figures:
     if not quick and n != small:
         measured = {
             "gnn": [(n, gnn_s), (small, wall(Cell("gnn", small, 0))[0])],
-            "expert": [(n, expert_s),
-                       (small, wall(Cell("expert", small, 0, replan_every=every))[0])],
+            "expert": [
+                (n, expert_s),
+                (small, wall(Cell("expert", small, 0, replan_every=every))[0]),
+            ],
         }
         cells, seconds = _sweep_projection(measured)
         figures["projected_sweep_cells"] = cells
@@ -495,16 +511,30 @@ SECTIONS: list[Section] = [
         "demonstrations (labelled defender decisions) per second, 10-vs-10 initial states,"
         " vs labelling one state at a time",
         datagen_section,
-        (Target("projected_10M_s_all_cores", 900.0, False,
-                "10 million demonstrations on every core", "s"),),
+        (
+            Target(
+                "projected_10M_s_all_cores",
+                900.0,
+                False,
+                "10 million demonstrations on every core",
+                "s",
+            ),
+        ),
     ),
     Section(
         "evaluation",
         "one evaluation cell (a whole seeded game): gnn, expert at its default re-planning"
         " vs every step",
         evaluation_section,
-        (Target("expert_speedup_vs_every_step", 1.0, True,
-                "expert cell, default re-planning vs every step", "x"),),
+        (
+            Target(
+                "expert_speedup_vs_every_step",
+                1.0,
+                True,
+                "expert cell, default re-planning vs every step",
+                "x",
+            ),
+        ),
     ),
 ]
 

@@ -93,14 +93,22 @@ class DatagenConfig:
     as the seed's section 3.4 builds its bipartite graph) or `all` (full information)."""
 
     def __post_init__(self) -> None:
-        for name in ("samples", "team_size", "shard_size", "record_every", "replan_every",
-                     "n_intruder_features"):
+        for name in (
+            "samples",
+            "team_size",
+            "shard_size",
+            "record_every",
+            "replan_every",
+            "n_intruder_features",
+        ):
             if getattr(self, name) < 1:
                 raise PerimeterDefenseError(
-                    f"{name} must be at least 1; got {getattr(self, name)!r}")
+                    f"{name} must be at least 1; got {getattr(self, name)!r}"
+                )
         if self.seed < 0 or self.round < 0:
-            raise PerimeterDefenseError(f"seed and round must be non-negative; got {self.seed}, "
-                                        f"{self.round}")
+            raise PerimeterDefenseError(
+                f"seed and round must be non-negative; got {self.seed}, {self.round}"
+            )
         if self.scenario not in SCENARIOS:
             raise PerimeterDefenseError(
                 f"unknown scenario {self.scenario!r}; choose one of {', '.join(SCENARIOS)}"
@@ -111,7 +119,8 @@ class DatagenConfig:
             )
         if self.rollout_policy is None and self.round != 0:
             raise PerimeterDefenseError(
-                "round applies to rollout parts only; give a rollout policy")
+                "round applies to rollout parts only; give a rollout policy"
+            )
 
     @property
     def part(self) -> str:
@@ -126,16 +135,20 @@ class DatagenConfig:
         return min(self.shard_size, self.samples - index * self.shard_size)
 
     def perception(self) -> PerceptionConfig:
-        return PerceptionConfig(n_intruder_features=self.n_intruder_features,
-                                n_defender_features=self.n_defender_features,
-                                communication_range=self.communication_range)
+        return PerceptionConfig(
+            n_intruder_features=self.n_intruder_features,
+            n_defender_features=self.n_defender_features,
+            communication_range=self.communication_range,
+        )
 
     def scenario_seed(self, index: int) -> int:
         """Seed of the first game of shard ``index``."""
-        part = self.team_size if self.rollout_policy is None else (1 + self.round) * 10**4 \
-            + self.team_size
-        return (_SEED_OFFSET * (1 + self.seed) + _PART_STRIDE * part
-                + index * self.shard_size * 4)
+        part = (
+            self.team_size
+            if self.rollout_policy is None
+            else (1 + self.round) * 10**4 + self.team_size
+        )
+        return _SEED_OFFSET * (1 + self.seed) + _PART_STRIDE * part + index * self.shard_size * 4
 
 
 def label_states(
@@ -154,13 +167,15 @@ def label_states(
         ``neighbours (S, N, F_D, 3)``, ``neighbour_mask (S, N, F_D)``, ``neighbour_index
         (S, N, F_D)``, ``alive (S, N)``, ``label (S, N)``, ``status (S, N)``.
     """
-    obs = observe(defenders, intruders, radius, defender_alive, intruder_alive,
-                  config.perception())
+    obs = observe(defenders, intruders, radius, defender_alive, intruder_alive, config.perception())
     p = payoff_matrix(defenders, intruders, radius, config.speed_ratio)
     p = np.where(defender_alive[:, :, None] & intruder_alive[:, None, :], p, np.inf)
     allowed = perceived(obs) if config.expert_sees == "candidates" else np.isfinite(p)
-    targets = np.stack([expert_assignment(p[k], allowed[k]) for k in range(p.shape[0])]) \
-        if p.shape[0] else np.zeros(defenders.shape[:2], dtype=np.int64)
+    targets = (
+        np.stack([expert_assignment(p[k], allowed[k]) for k in range(p.shape[0])])
+        if p.shape[0]
+        else np.zeros(defenders.shape[:2], dtype=np.int64)
+    )
 
     label, status = expert_slots(obs, targets, defender_alive)
     return {
@@ -177,8 +192,12 @@ def label_states(
 
 def _initial_states(config: DatagenConfig, index: int):
     s = config.shard_samples(index)
-    sc = sample_scenario(config.team_size, seed=config.scenario_seed(index), games=s,
-                         config=ScenarioConfig(name=config.scenario))
+    sc = sample_scenario(
+        config.team_size,
+        seed=config.scenario_seed(index),
+        games=s,
+        config=ScenarioConfig(name=config.scenario),
+    )
     b, n, m = s, config.team_size, config.team_size
     return (sc.defenders, sc.intruders, np.ones((b, n), bool), np.ones((b, m), bool), sc.radius)
 
@@ -188,6 +207,7 @@ def _rollout_states(config: DatagenConfig, index: int):
 
     want = config.shard_samples(index)
     options = {"checkpoint": config.rollout_checkpoint} if config.rollout_checkpoint else {}
+    assert config.rollout_policy is not None
     policy = make_policy(config.rollout_policy, **options)
     game_config = GameConfig(intruder_speed=config.speed_ratio, replan_every=config.replan_every)
     states: list[tuple] = []
@@ -195,8 +215,9 @@ def _rollout_states(config: DatagenConfig, index: int):
     seed = config.scenario_seed(index)
     batch = max(1, min(64, want // 10 + 1))
     while collected < want:
-        sc = sample_scenario(config.team_size, seed=seed, games=batch,
-                             config=ScenarioConfig(name=config.scenario))
+        sc = sample_scenario(
+            config.team_size, seed=seed, games=batch, config=ScenarioConfig(name=config.scenario)
+        )
         game = Game(sc, game_config, config.perception())
         policy.reset(game, np.random.default_rng(seed))
         since, replan = 0, True
@@ -207,8 +228,14 @@ def _rollout_states(config: DatagenConfig, index: int):
                 keep = ~game.done & game.defender_alive.any(axis=1)
                 k = np.flatnonzero(keep)[: want - collected]
                 if k.size:
-                    states.append((game.defenders[k].copy(), game.intruders[k].copy(),
-                                   game.defender_alive[k].copy(), game.intruder_alive[k].copy()))
+                    states.append(
+                        (
+                            game.defenders[k].copy(),
+                            game.intruders[k].copy(),
+                            game.defender_alive[k].copy(),
+                            game.intruder_alive[k].copy(),
+                        )
+                    )
                     collected += k.size
             if replan or since >= config.replan_every:
                 targets = policy.act(game)
@@ -237,10 +264,15 @@ def make_shard(config: DatagenConfig, index: int) -> dict[str, np.ndarray]:
     rng = np.random.default_rng([config.seed, config.round, index, 7])
     split = np.zeros(s, dtype=np.int8)
     order = rng.permutation(s)
-    split[order[int(round(0.6 * s)):int(round(0.8 * s))]] = 1
-    split[order[int(round(0.8 * s)):]] = 2
-    out.update(defenders=d.astype(np.float32), intruders_state=a.astype(np.float32),
-               intruder_alive=aa, radius=np.float64(radius), split=split)
+    split[order[int(round(0.6 * s)) : int(round(0.8 * s))]] = 1
+    split[order[int(round(0.8 * s)) :]] = 2
+    out.update(
+        defenders=d.astype(np.float32),
+        intruders_state=a.astype(np.float32),
+        intruder_alive=aa,
+        radius=np.array(radius, dtype=np.float64),
+        split=split,
+    )
     return out
 
 
@@ -276,7 +308,7 @@ def shard_bytes(job: tuple[DatagenConfig, int]) -> tuple[int, bytes, dict[str, i
         torch.set_num_threads(1)  # one process per core already
     arrays = make_shard(config, index)
     buffer = io.BytesIO()
-    np.savez(buffer, **arrays)
+    np.savez(buffer, **arrays)  # type: ignore[arg-type]  # stubs type the kwargs as bool
     return index, buffer.getvalue(), _counts(arrays["status"], arrays["split"])
 
 
@@ -355,8 +387,9 @@ def generate(
     check_backend(backend, workers, address)
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    remove_stale_temporaries(folder, [MANIFEST, *(shard_name(config.part, i)
-                                                  for i in range(config.n_shards))])
+    remove_stale_temporaries(
+        folder, [MANIFEST, *(shard_name(config.part, i) for i in range(config.n_shards))]
+    )
     manifest = read_manifest(folder)
     wanted = asdict(config)
     part = manifest["parts"].get(config.part)
@@ -390,9 +423,11 @@ def generate(
         index, data, counts = result
         # the shard before its manifest entry: an entry always names a complete file
         atomic_write_bytes(folder / shard_name(config.part, index), data)
-        part["shards"][str(index)] = {"file": shard_name(config.part, index),
-                                      "sha256": hashlib.sha256(data).hexdigest(),
-                                      "counts": counts}
+        part["shards"][str(index)] = {
+            "file": shard_name(config.part, index),
+            "sha256": hashlib.sha256(data).hexdigest(),
+            "counts": counts,
+        }
         part["shards"] = dict(sorted(part["shards"].items(), key=lambda kv: int(kv[0])))
         part["totals"] = _totals(part)
         part["complete"] = len(part["shards"]) == config.n_shards
@@ -401,8 +436,14 @@ def generate(
             bar.update(counts["samples"])
 
     try:
-        execute(shard_bytes, [(config, i) for i in todo], record, backend=backend,
-                workers=workers, address=address)
+        execute(
+            shard_bytes,
+            [(config, i) for i in todo],
+            record,
+            backend=backend,
+            workers=workers,
+            address=address,
+        )
     finally:
         if bar is not None:
             bar.close()
@@ -451,15 +492,22 @@ def load_split(folder: str | os.PathLike, split: str, verify: bool = True) -> li
             try:
                 with np.load(path) as z:
                     keep = z["split"] == code
-                    out.append({k: (z[k][keep] if z[k].ndim and z[k].shape[0] == keep.shape[0]
-                                    else z[k]) for k in z.files})
+                    out.append(
+                        {
+                            k: (
+                                z[k][keep] if z[k].ndim and z[k].shape[0] == keep.shape[0] else z[k]
+                            )
+                            for k in z.files
+                        }
+                    )
             except (OSError, ValueError, KeyError) as exc:
                 raise PerimeterDefenseError(f"cannot read shard {str(path)!r}: {exc}") from None
     return out
 
 
-def throughput(samples: int = 4000, team_size: int = 10, workers: int = 1,
-               seed: int = 0) -> dict[str, float]:
+def throughput(
+    samples: int = 4000, team_size: int = 10, workers: int = 1, seed: int = 0
+) -> dict[str, float]:
     """Demonstrations per second of :func:`generate` (initial states), for the benchmark.
 
     Writes into a temporary folder that is removed afterwards.
@@ -467,12 +515,21 @@ def throughput(samples: int = 4000, team_size: int = 10, workers: int = 1,
     import tempfile
     import time
 
-    config = DatagenConfig(samples=samples, team_size=team_size, seed=seed,
-                           shard_size=max(1, -(-samples // max(workers, 1))))
+    config = DatagenConfig(
+        samples=samples,
+        team_size=team_size,
+        seed=seed,
+        shard_size=max(1, -(-samples // max(workers, 1))),
+    )
     with tempfile.TemporaryDirectory() as folder:
         t0 = time.perf_counter()
         part = generate(config, folder, workers=workers)
         seconds = time.perf_counter() - t0
     demos = part["totals"]["labelled"]
-    return {"states": float(samples), "demonstrations": float(demos), "seconds": seconds,
-            "demonstrations_per_s": demos / seconds, "states_per_s": samples / seconds}
+    return {
+        "states": float(samples),
+        "demonstrations": float(demos),
+        "seconds": seconds,
+        "demonstrations_per_s": demos / seconds,
+        "states_per_s": samples / seconds,
+    }

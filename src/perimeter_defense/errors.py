@@ -18,9 +18,7 @@ def check_finite(name: str, values: np.ndarray) -> None:
     bad = ~np.isfinite(values)
     if bad.any():
         index = tuple(int(i) for i in np.argwhere(bad)[0])
-        raise PerimeterDefenseError(
-            f"{name} must be finite; entry {index} is {values[index]!r}"
-        )
+        raise PerimeterDefenseError(f"{name} must be finite; entry {index} is {values[index]!r}")
 
 
 def check_shape(name: str, values: np.ndarray, last: int) -> None:

@@ -48,9 +48,26 @@ CONFIG_JSON = "config.json"
 
 #: Columns of a result row, in the order the CSV writes them.
 ROW_FIELDS = (
-    "policy", "team_size", "n_intruders", "trial", "seed", "captures", "intrusions",
-    "unresolved", "time", "steps", "wall_clock", "radius", "scenario", "intruder_strategy",
-    "replan_every", "n_intruder_features", "checkpoint", "dt", "capture_radius", "speed_ratio",
+    "policy",
+    "team_size",
+    "n_intruders",
+    "trial",
+    "seed",
+    "captures",
+    "intrusions",
+    "unresolved",
+    "time",
+    "steps",
+    "wall_clock",
+    "radius",
+    "scenario",
+    "intruder_strategy",
+    "replan_every",
+    "n_intruder_features",
+    "checkpoint",
+    "dt",
+    "capture_radius",
+    "speed_ratio",
     "t_max",
 )
 #: Fields that vary between runs of the same cell (everything else is reproducible).
@@ -104,7 +121,7 @@ class Cell:
         m = self.n_intruders if self.n_intruders is not None else n
         length = self.radius if self.radius is not None else math.sqrt(n / 10)
         weight = 2.0 if self.policy in ("expert", "gnn", "mlp") else 1.0
-        return weight * (n + m + n * m / 10) * length / self.replan_every ** 0.5
+        return weight * (n + m + n * m / 10) * length / self.replan_every**0.5
 
 
 @dataclass(frozen=True)
@@ -189,12 +206,19 @@ def make_cells(config: EvaluationConfig) -> list[Cell]:
     """Every cell of a sweep, in table order (policy, size, trial)."""
     return [
         Cell(
-            policy=policy, team_size=n, seed=config.seed + t, trial=t, scenario=config.scenario,
-            radius=config.radius, intruder_strategy=config.intruder_strategy,
+            policy=policy,
+            team_size=n,
+            seed=config.seed + t,
+            trial=t,
+            scenario=config.scenario,
+            radius=config.radius,
+            intruder_strategy=config.intruder_strategy,
             replan_every=config.replan_for(policy),
             n_intruder_features=config.n_intruder_features,
-            checkpoint=config.checkpoints.get(policy), dt=config.dt,
-            capture_radius=config.capture_radius, speed_ratio=config.speed_ratio,
+            checkpoint=config.checkpoints.get(policy),
+            dt=config.dt,
+            capture_radius=config.capture_radius,
+            speed_ratio=config.speed_ratio,
             t_max=config.t_max,
         )
         for policy in config.policies
@@ -213,12 +237,19 @@ def _configs(cell: Cell):
     from .scenarios import ScenarioConfig
 
     game = GameConfig(
-        defender_speed=1.0, intruder_speed=cell.speed_ratio, capture_radius=cell.capture_radius,
-        dt=cell.dt, t_max=cell.t_max, intruder_strategy=cell.intruder_strategy,
+        defender_speed=1.0,
+        intruder_speed=cell.speed_ratio,
+        capture_radius=cell.capture_radius,
+        dt=cell.dt,
+        t_max=cell.t_max,
+        intruder_strategy=cell.intruder_strategy,
         replan_every=cell.replan_every,
     )
-    return game, PerceptionConfig(n_intruder_features=cell.n_intruder_features), \
-        ScenarioConfig(name=cell.scenario)
+    return (
+        game,
+        PerceptionConfig(n_intruder_features=cell.n_intruder_features),
+        ScenarioConfig(name=cell.scenario),
+    )
 
 
 def play_cell(cell: Cell, record: bool = False, record_every: int = 5):
@@ -228,12 +259,20 @@ def play_cell(cell: Cell, record: bool = False, record_every: int = 5):
     from .scenarios import sample_scenario
 
     game_config, perception, scenario_config = _configs(cell)
-    scenario = sample_scenario(cell.team_size, cell.n_intruders, seed=cell.seed,
-                               config=scenario_config, radius=cell.radius)
+    scenario = sample_scenario(
+        cell.team_size, cell.n_intruders, seed=cell.seed, config=scenario_config, radius=cell.radius
+    )
     policy = make_policy(cell.policy, **_policy_options(cell))
     with _one_torch_thread():
-        return play(scenario, policy, game_config, perception, seed=cell.seed, record=record,
-                    record_every=record_every)
+        return play(
+            scenario,
+            policy,
+            game_config,
+            perception,
+            seed=cell.seed,
+            record=record,
+            record_every=record_every,
+        )
 
 
 @contextlib.contextmanager
@@ -304,8 +343,11 @@ def check_policies(names: Iterable[str], checkpoints: dict[str, str] | None = No
     checkpoints = checkpoints or {}
     for name in names:
         if name not in known:
-            hint = (" (the learned policies need the module perimeter_defense.learned and "
-                    "PyTorch)" if name in ("gnn", "mlp") else "")
+            hint = (
+                " (the learned policies need the module perimeter_defense.learned and PyTorch)"
+                if name in ("gnn", "mlp")
+                else ""
+            )
             raise PerimeterDefenseError(
                 f"policy {name!r} is not available{hint}; choose from {', '.join(known)}"
             )
@@ -357,7 +399,7 @@ class ResultsLog:
                 entry = json.loads(line)
                 key, row = entry["key"], entry["row"]
             except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError):
-                if last or all(not rest.strip() for rest in lines[k + 1:]):
+                if last or all(not rest.strip() for rest in lines[k + 1 :]):
                     break  # a write cut short by a crash
                 raise PerimeterDefenseError(
                     f"results log {str(self.path)!r} is corrupt at line {k + 1}"
@@ -438,9 +480,14 @@ def evaluate(
 
         remove_stale_temporaries(out_path, (CONFIG_JSON, RESULTS_CSV, RESULTS_JSON))
         write_config(configs, out_path, backend=backend, workers=workers, address=address)
-    rows, computed = run_cells(cells, out_path / RESULTS_LOG if out_path else None,
-                               backend=backend, workers=workers, address=address,
-                               progress=progress)
+    rows, computed = run_cells(
+        cells,
+        out_path / RESULTS_LOG if out_path else None,
+        backend=backend,
+        workers=workers,
+        address=address,
+        progress=progress,
+    )
     if out_path is not None:
         write_rows(rows, out_path)
     return EvaluationResult(rows, computed, time.perf_counter() - start, out_path)
@@ -474,8 +521,13 @@ def run_cells(
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=len(rows) + len(todo), initial=len(rows), unit="game",
-                   desc="evaluate", dynamic_ncols=True)
+        bar = tqdm(
+            total=len(rows) + len(todo),
+            initial=len(rows),
+            unit="game",
+            desc="evaluate",
+            dynamic_ncols=True,
+        )
 
     def finished(k: int, row: dict[str, Any]) -> None:
         cell = todo[k]
@@ -496,28 +548,31 @@ def run_cells(
     return [rows[cell.key] for cell in cells], len(todo)
 
 
-def write_config(configs: EvaluationConfig | Sequence[EvaluationConfig], out: Path,
-                 **run: Any) -> None:
+def write_config(
+    configs: EvaluationConfig | Sequence[EvaluationConfig], out: Path, **run: Any
+) -> None:
     """Write the resolved configuration of a sweep as ``out/config.json``."""
     configs = [configs] if isinstance(configs, EvaluationConfig) else list(configs)
     resolved = []
     for config in configs:
         cell = make_cells(replace(config, trials=1, sizes=config.sizes[:1]))[0]
         game, perception, scenario = _configs(cell)
-        resolved.append({
-            "evaluation": config.to_json(),
-            "game": {**asdict(game), "replan_every": config.to_json()["replan_every"]},
-            "perception": _jsonable(asdict(perception)),
-            "scenario": asdict(scenario),
-        })
-    data = {**resolved[0], "run": run} if len(resolved) == 1 else {"sweeps": resolved,
-                                                                    "run": run}
+        resolved.append(
+            {
+                "evaluation": config.to_json(),
+                "game": {**asdict(game), "replan_every": config.to_json()["replan_every"]},
+                "perception": _jsonable(asdict(perception)),
+                "scenario": asdict(scenario),
+            }
+        )
+    data = {**resolved[0], "run": run} if len(resolved) == 1 else {"sweeps": resolved, "run": run}
     atomic_write_text(out / CONFIG_JSON, json.dumps(data, indent=2) + "\n")
 
 
 def _jsonable(data: dict[str, Any]) -> dict[str, Any]:
-    return {k: (str(v) if isinstance(v, float) and not math.isfinite(v) else v)
-            for k, v in data.items()}
+    return {
+        k: (str(v) if isinstance(v, float) and not math.isfinite(v) else v) for k, v in data.items()
+    }
 
 
 def rows_to_csv(rows: Sequence[dict[str, Any]]) -> str:
@@ -537,8 +592,18 @@ def write_rows(rows: Sequence[dict[str, Any]], out: Path) -> None:
     atomic_write_text(out / RESULTS_JSON, json.dumps(list(rows), indent=1) + "\n")
 
 
-_INT_FIELDS = {"team_size", "n_intruders", "trial", "seed", "captures", "intrusions",
-               "unresolved", "steps", "replan_every", "n_intruder_features"}
+_INT_FIELDS = {
+    "team_size",
+    "n_intruders",
+    "trial",
+    "seed",
+    "captures",
+    "intrusions",
+    "unresolved",
+    "steps",
+    "replan_every",
+    "n_intruder_features",
+}
 _FLOAT_FIELDS = {"time", "wall_clock", "radius", "dt", "capture_radius", "speed_ratio", "t_max"}
 
 

@@ -83,7 +83,7 @@ def brute_force_assignment(payoffs: np.ndarray, mask: np.ndarray | None = None) 
 
 
 def matching_score(payoffs: np.ndarray, targets: np.ndarray) -> tuple[int, float]:
-    """``(number of strongly assigned pairs, value of the game V)`` of an assignment (seed eq. 5)."""
+    """``(strongly assigned pairs, value of the game V)`` of an assignment (seed eq. 5)."""
     chosen = targets >= 0
     values = payoffs[np.flatnonzero(chosen), targets[chosen]]
     negative = values[values < 0]

@@ -64,14 +64,19 @@ def candidate_payoffs(observation: Observation, payoffs: np.ndarray, radius: flo
     if payoffs.shape[-1] == 0:
         return np.zeros(cand.shape, dtype=np.float32)
     gathered = np.take_along_axis(payoffs, np.maximum(cand, 0), axis=-1) / radius
-    gathered = np.clip(np.nan_to_num(gathered, posinf=PAYOFF_CLIP, neginf=-PAYOFF_CLIP),
-                       -PAYOFF_CLIP, PAYOFF_CLIP)
+    gathered = np.clip(
+        np.nan_to_num(gathered, posinf=PAYOFF_CLIP, neginf=-PAYOFF_CLIP), -PAYOFF_CLIP, PAYOFF_CLIP
+    )
     return np.where(observation.candidate_mask, gathered, 0.0).astype(np.float32)
 
 
-def local_candidate_payoffs(observation: Observation, defenders: np.ndarray,
-                            intruders: np.ndarray, radius: float,
-                            speed_ratio: float = 1.0) -> np.ndarray:
+def local_candidate_payoffs(
+    observation: Observation,
+    defenders: np.ndarray,
+    intruders: np.ndarray,
+    radius: float,
+    speed_ratio: float = 1.0,
+) -> np.ndarray:
     """What each defender computes on board: the payoff of its candidates alone, over ``R``.
 
     Equal to :func:`candidate_payoffs` of the full payoff matrix, at ``F_A`` pairs per defender
@@ -86,8 +91,9 @@ def local_candidate_payoffs(observation: Observation, defenders: np.ndarray,
     out = np.zeros(cand.shape, dtype=np.float32)
     b, i, k = np.nonzero(mask)
     if b.size:
-        _, p = solve_pairs(defenders[b, i], intruders[b, cand[b, i, k]], radius, speed_ratio,
-                           validate=False)
+        _, p = solve_pairs(
+            defenders[b, i], intruders[b, cand[b, i, k]], radius, speed_ratio, validate=False
+        )
         out[b, i, k] = np.clip(p / radius, -PAYOFF_CLIP, PAYOFF_CLIP)
     return out
 
@@ -98,8 +104,13 @@ def intruder_block(observation: Observation, slot_payoffs: np.ndarray) -> np.nda
     Shapes:
         slot_payoffs ``(B, N, F_A)`` -> ``(B, N, F_A, 4)`` float32.
     """
-    return np.concatenate([observation.intruder_features.astype(np.float32),
-                           slot_payoffs[..., None].astype(np.float32)], axis=-1)
+    return np.concatenate(
+        [
+            observation.intruder_features.astype(np.float32),
+            slot_payoffs[..., None].astype(np.float32),
+        ],
+        axis=-1,
+    )
 
 
 def assemble_inputs(
@@ -180,14 +191,24 @@ def learning_inputs(
             slot_p = candidate_payoffs(observation, payoffs, radius)
     else:
         slot_p = np.zeros(observation.candidates.shape, dtype=np.float32)
-    x = assemble_inputs(intruder_block(observation, slot_p), observation.candidate_mask,
-                        observation.defender_features, observation.neighbour_mask, config)
-    return LearningInputs(x, observation.candidate_mask.copy(),
-                          observation.shift.astype(np.float32), defender_alive.copy())
+    x = assemble_inputs(
+        intruder_block(observation, slot_p),
+        observation.candidate_mask,
+        observation.defender_features,
+        observation.neighbour_mask,
+        config,
+    )
+    return LearningInputs(
+        x,
+        observation.candidate_mask.copy(),
+        observation.shift.astype(np.float32),
+        defender_alive.copy(),
+    )
 
 
-def expert_slots(observation: Observation, targets: np.ndarray,
-                 defender_alive: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def expert_slots(
+    observation: Observation, targets: np.ndarray, defender_alive: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """The expert's target of each defender as a candidate slot.
 
     Args:

@@ -23,8 +23,13 @@ from .errors import PerimeterDefenseError
 from .tables import POLICY_ORDER, SMALL_SCALE_MAX
 
 #: One colour per policy, the same in every figure.
-POLICY_COLORS = {"gnn": "tab:blue", "expert": "black", "greedy": "tab:orange",
-                 "random": "tab:green", "mlp": "tab:red"}
+POLICY_COLORS = {
+    "gnn": "tab:blue",
+    "expert": "black",
+    "greedy": "tab:orange",
+    "random": "tab:green",
+    "mlp": "tab:red",
+}
 
 
 def _figure(size: tuple[float, float]) -> Figure:
@@ -45,8 +50,9 @@ def _sort_key(value: Any) -> tuple[int, Any]:
     return (0, value)
 
 
-def curves(rows: Sequence[dict[str, Any]], x: str, group: str
-           ) -> dict[Any, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+def curves(
+    rows: Sequence[dict[str, Any]], x: str, group: str
+) -> dict[Any, tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """Mean and std of the fraction caught per ``group`` value, as functions of ``x``.
 
     Shapes:
@@ -64,8 +70,11 @@ def curves(rows: Sequence[dict[str, Any]], x: str, group: str
     for key in sorted(buckets, key=_sort_key):
         xs = sorted(buckets[key])
         values = [np.asarray(buckets[key][v]) for v in xs]
-        out[key] = (np.asarray(xs, dtype=float), np.array([v.mean() for v in values]),
-                    np.array([v.std() for v in values]))
+        out[key] = (
+            np.asarray(xs, dtype=float),
+            np.array([v.mean() for v in values]),
+            np.array([v.std() for v in values]),
+        )
     return out
 
 
@@ -73,8 +82,14 @@ def _draw_curves(ax: Axes, data: dict, label, color=None) -> None:
     for key, (xs, mean, std) in data.items():
         c = color(key) if color else None
         line = ax.plot(xs, mean, marker="o", ms=4, lw=1.5, label=label(key), color=c)[0]
-        ax.fill_between(xs, np.clip(mean - std, 0, 1), np.clip(mean + std, 0, 1),
-                        color=line.get_color(), alpha=0.18, lw=0)
+        ax.fill_between(
+            xs,
+            np.clip(mean - std, 0, 1),
+            np.clip(mean + std, 0, 1),
+            color=line.get_color(),
+            alpha=0.18,
+            lw=0,
+        )
     ax.set_ylim(-0.02, 1.02)
     ax.set_ylabel("fraction of intruders caught")
     ax.grid(alpha=0.3)
@@ -87,8 +102,7 @@ def _require(rows: Sequence[dict[str, Any]], what: str) -> None:
         raise PerimeterDefenseError(f"no result rows to plot {what}")
 
 
-def plot_fraction_by_team_size(rows: Sequence[dict[str, Any]], title: str | None = None
-                               ) -> Figure:
+def plot_fraction_by_team_size(rows: Sequence[dict[str, Any]], title: str | None = None) -> Figure:
     """Fraction caught against team size per policy, small and large scales (seed Figure 5)."""
     _require(rows, "the fraction caught by team size")
     small = [r for r in rows if int(r["team_size"]) <= SMALL_SCALE_MAX]
@@ -98,8 +112,7 @@ def plot_fraction_by_team_size(rows: Sequence[dict[str, Any]], title: str | None
     fig = _figure((5.2 * len(scales), 4.0))
     axes = fig.subplots(1, len(scales), squeeze=False)[0]
     for ax, (name, part) in zip(axes, scales):
-        _draw_curves(ax, curves(part, "team_size", "policy"), str,
-                     lambda p: POLICY_COLORS.get(p))
+        _draw_curves(ax, curves(part, "team_size", "policy"), str, lambda p: POLICY_COLORS.get(p))
         ax.set_xlabel("team size N")
         ax.set_title(name)
     if title:
@@ -119,8 +132,9 @@ class TopView:
     """Capture and intrusion markers (:class:`perimeter_defense.plotting.Event`)."""
 
 
-def plot_top_views(panels: Sequence[TopView], ncols: int | None = None,
-                   title: str | None = None) -> Figure:
+def plot_top_views(
+    panels: Sequence[TopView], ncols: int | None = None, title: str | None = None
+) -> Figure:
     """Top views side by side, drawn by :func:`perimeter_defense.plotting.plot_top_view`
     (seed Figures 6 and 7)."""
     from .plotting import plot_top_view
@@ -134,19 +148,19 @@ def plot_top_views(panels: Sequence[TopView], ncols: int | None = None,
     handles: list[Any] = []
     labels: list[str] = []
     for ax, panel in zip(axes, panels):
-        plot_top_view(panel.snapshot, panel.radius, title=panel.title, ax=ax,
-                      events=panel.events)
+        plot_top_view(panel.snapshot, panel.radius, title=panel.title, ax=ax, events=panel.events)
         legend = ax.get_legend()
         if legend is not None:  # one legend for the figure, without per-game counts
             if not handles:
                 handles = list(legend.legend_handles)
                 labels = [re.sub(r" \(\d+\)$", "", t.get_text()) for t in legend.get_texts()]
             legend.remove()
-    for ax in axes[len(panels):]:
+    for ax in axes[len(panels) :]:
         ax.set_visible(False)
     if handles:
-        fig.legend(handles, labels, loc="outside lower center", ncols=min(4, len(handles)),
-                   fontsize=8)
+        fig.legend(
+            handles, labels, loc="outside lower center", ncols=min(4, len(handles)), fontsize=8
+        )
     if title:
         fig.suptitle(title)
     return fig
@@ -160,8 +174,9 @@ def top_view_of(cell, title: str | None = None, at_end: bool = True) -> TopView:
     result = play_cell(cell, record=True, record_every=25)
     snap = result.history[-1] if at_end else result.history[0]
     captures = int(result.captures[0])
-    text = title or (f"{cell.policy}: {cell.team_size} vs {result.outcome.shape[1]}, "
-                     f"{captures} captures")
+    text = title or (
+        f"{cell.policy}: {cell.team_size} vs {result.outcome.shape[1]}, {captures} captures"
+    )
     return TopView(snap, result.radius, text, events_from_result(result))
 
 
@@ -171,8 +186,11 @@ def plot_sample_efficiency(rows: Sequence[dict[str, Any]], title: str | None = N
     _require(rows, "sample efficiency")
     fig = _figure((5.6, 4.0))
     ax = fig.subplots()
-    _draw_curves(ax, curves(rows, "team_size", "demonstrations"),
-                 lambda d: f"{d:,} training states" if isinstance(d, (int, float)) else str(d))
+    _draw_curves(
+        ax,
+        curves(rows, "team_size", "demonstrations"),
+        lambda d: f"{d:,} training states" if isinstance(d, (int, float)) else str(d),
+    )
     ax.set_xlabel("team size N")
     ax.set_title(title or "sample efficiency")
     return fig

@@ -8,7 +8,7 @@ vectorised over games and agents; only the rare capture events are resolved pair
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -61,7 +61,9 @@ class GameConfig:
                 f"{', '.join(INTRUDER_STRATEGIES)}"
             )
         if not isinstance(self.replan_every, int) or self.replan_every < 1:
-            raise PerimeterDefenseError(f"replan_every must be an integer >= 1; got {self.replan_every!r}")
+            raise PerimeterDefenseError(
+                f"replan_every must be an integer >= 1; got {self.replan_every!r}"
+            )
 
     @property
     def speed_ratio(self) -> float:
@@ -156,7 +158,9 @@ class Game:
         self.captured_by = np.full((b, m), -1, dtype=np.int64)
         self.steps = np.zeros(b, dtype=np.int64)
         self.time = np.zeros(b)
-        self.t_max = config.t_max if config.t_max is not None else 20 * self.radius / config.intruder_speed
+        self.t_max = (
+            config.t_max if config.t_max is not None else 20 * self.radius / config.intruder_speed
+        )
         self.breaching = np.full((b, m), np.nan)
         self.defender_breaching = np.full((b, n), np.nan)
         self._cache: dict[str, object] = {}
@@ -175,8 +179,12 @@ class Game:
         """``(B, N, M)`` payoff of every pair of alive agents, ``+inf`` where either is dead."""
         if "payoffs" not in self._cache:
             self._cache["payoffs"] = solve_matrix(
-                self.defenders, self.intruders, self.radius, self.config.speed_ratio,
-                self.alive_pairs())[1]
+                self.defenders,
+                self.intruders,
+                self.radius,
+                self.config.speed_ratio,
+                self.alive_pairs(),
+            )[1]
         return self._cache["payoffs"]  # type: ignore[return-value]
 
     def alive_pairs(self) -> np.ndarray:
@@ -193,8 +201,12 @@ class Game:
             return np.where(self.payoffs() < 0, self.payoffs(), np.inf)
         if "negative" not in self._cache:
             self._cache["negative"] = negative_payoffs(
-                self.defenders, self.intruders, self.alive_pairs(), self.radius,
-                self.config.speed_ratio)
+                self.defenders,
+                self.intruders,
+                self.alive_pairs(),
+                self.radius,
+                self.config.speed_ratio,
+            )
         return self._cache["negative"]  # type: ignore[return-value]
 
     def lowest_payoff(self, allowed: np.ndarray, over: str) -> tuple[np.ndarray, np.ndarray]:
@@ -203,15 +215,25 @@ class Game:
         ``over="defenders"``: ``(B, M)``, each intruder's most threatening defender;
         ``over="intruders"``: ``(B, N)``, each defender's lowest-payoff intruder.
         """
-        return lazy_argmin(self.defenders, self.intruders, allowed & self.alive_pairs(),
-                           self.radius, self.config.speed_ratio, over=over)
+        return lazy_argmin(
+            self.defenders,
+            self.intruders,
+            allowed & self.alive_pairs(),
+            self.radius,
+            self.config.speed_ratio,
+            over=over,
+        )
 
     def observation(self) -> Observation:
         """Perception of every defender at the current state (GAME.md section 5)."""
         if "observation" not in self._cache:
             self._cache["observation"] = observe(
-                self.defenders, self.intruders, self.radius, self.defender_alive,
-                self.intruder_alive, self.perception_config,
+                self.defenders,
+                self.intruders,
+                self.radius,
+                self.defender_alive,
+                self.intruder_alive,
+                self.perception_config,
             )
         return self._cache["observation"]  # type: ignore[return-value]
 
@@ -231,8 +253,9 @@ class Game:
                 matched, _ = self.lowest_payoff(chosen, over="defenders")
             unmatched = matched < 0
         # otherwise against the most threatening defender: the lowest payoff of all
-        threat, _ = self.lowest_payoff(np.broadcast_to(unmatched[:, None, :], self.alive_pairs().shape),
-                                       over="defenders")
+        threat, _ = self.lowest_payoff(
+            np.broadcast_to(unmatched[:, None, :], self.alive_pairs().shape), over="defenders"
+        )
         return np.where(unmatched, threat, matched)
 
     def step(self, targets: np.ndarray, opponents: np.ndarray | None = None) -> np.ndarray:
@@ -248,7 +271,6 @@ class Game:
         """
         cfg = self.config
         b, n = self.defender_alive.shape
-        m = self.intruder_alive.shape[1]
         targets = np.asarray(targets, dtype=np.int64)
         if targets.shape != (b, n):
             raise PerimeterDefenseError(f"targets must have shape {(b, n)}; got {targets.shape}")
@@ -264,8 +286,13 @@ class Game:
         theta_d = np.full((b, n), np.nan)
         if moving.any():
             pb, pi = np.nonzero(moving)
-            th, _ = solve_pairs(self.defenders[pb, pi], self.intruders[pb, targets[pb, pi]],
-                                self.radius, nu, validate=False)
+            th, _ = solve_pairs(
+                self.defenders[pb, pi],
+                self.intruders[pb, targets[pb, pi]],
+                self.radius,
+                nu,
+                validate=False,
+            )
             theta_d[pb, pi] = th
         # 4. intruders: toward their breaching point (computed before anyone moves)
         live = self.intruder_alive & active[:, None]
@@ -273,17 +300,25 @@ class Game:
         has_opp = (opponents >= 0) & live
         if has_opp.any():
             ob, oj = np.nonzero(has_opp)
-            th, _ = solve_pairs(self.defenders[ob, opponents[ob, oj]], self.intruders[ob, oj],
-                                self.radius, nu, validate=False)
+            th, _ = solve_pairs(
+                self.defenders[ob, opponents[ob, oj]],
+                self.intruders[ob, oj],
+                self.radius,
+                nu,
+                validate=False,
+            )
             theta_a[ob, oj] = th
         self.breaching = np.where(live, theta_a, np.nan)
         self.defender_breaching = theta_d
 
-        self.defenders = np.where(moving[..., None],
-                                  _move_on_dome(self.defenders, theta_d, cfg.defender_speed * cfg.dt
-                                                / self.radius), self.defenders)
-        new_int, reached = _move_on_ground(self.intruders, theta_a, self.radius,
-                                           cfg.intruder_speed * cfg.dt)
+        self.defenders = np.where(
+            moving[..., None],
+            _move_on_dome(self.defenders, theta_d, cfg.defender_speed * cfg.dt / self.radius),
+            self.defenders,
+        )
+        new_int, reached = _move_on_ground(
+            self.intruders, theta_a, self.radius, cfg.intruder_speed * cfg.dt
+        )
         self.intruders = np.where(live[..., None], new_int, self.intruders)
         reached &= live
 
@@ -291,8 +326,9 @@ class Game:
         # circle and a defender within eps of the ground can meet, so only those are compared.
         event = np.zeros(b, dtype=bool)
         eps = cfg.capture_radius
-        near_a = live & (np.hypot(self.intruders[..., 0], self.intruders[..., 1])
-                         <= self.radius + eps)
+        near_a = live & (
+            np.hypot(self.intruders[..., 0], self.intruders[..., 1]) <= self.radius + eps
+        )
         near_d = self.defender_alive & (self.radius * np.sin(self.defenders[..., 1]) <= eps)
         if near_a.any() and near_d.any():
             pb, pi, pj = np.nonzero(near_d[:, :, None] & near_a[:, None, :])
@@ -326,8 +362,11 @@ class Game:
         """The current instant of game 0."""
         n = self.defenders.shape[1]
         return Snapshot(
-            float(self.time[0]), self.defenders[0].copy(), self.intruders[0].copy(),
-            self.defender_alive[0].copy(), self.intruder_alive[0].copy(),
+            float(self.time[0]),
+            self.defenders[0].copy(),
+            self.intruders[0].copy(),
+            self.defender_alive[0].copy(),
+            self.intruder_alive[0].copy(),
             self.breaching[0].copy(),
             (targets[0].copy() if targets is not None else np.full(n, -1)),
         )
@@ -336,16 +375,22 @@ class Game:
         """Outcome so far; intruders still alive are reported as unresolved."""
         outcome = np.where(self.outcome == ACTIVE, UNRESOLVED, self.outcome).astype(np.int8)
         return GameResult(
-            captures=(outcome == CAPTURED).sum(1), intrusions=(outcome == INTRUDED).sum(1),
-            unresolved=(outcome == UNRESOLVED).sum(1), steps=self.steps.copy(),
-            time=self.time.copy(), outcome=outcome, captured_by=self.captured_by.copy(),
-            defenders=self.defenders.copy(), intruders=self.intruders.copy(), radius=self.radius,
+            captures=(outcome == CAPTURED).sum(1),
+            intrusions=(outcome == INTRUDED).sum(1),
+            unresolved=(outcome == UNRESOLVED).sum(1),
+            steps=self.steps.copy(),
+            time=self.time.copy(),
+            outcome=outcome,
+            captured_by=self.captured_by.copy(),
+            defenders=self.defenders.copy(),
+            intruders=self.intruders.copy(),
+            radius=self.radius,
             history=history or [],
         )
 
 
 def _move_on_dome(defenders: np.ndarray, target_azimuth: np.ndarray, angle: float) -> np.ndarray:
-    """Rotate each defender by ``angle`` (radians of arc) toward the base point at ``target_azimuth``.
+    """Rotate each defender by ``angle`` (radians of arc) toward the base point ``target_azimuth``.
 
     Great-circle motion; a defender on the base circle stays on it because the great circle
     through two base points is the base circle itself.
@@ -448,7 +493,7 @@ def play(
 def _apply_overrides(config: GameConfig, overrides: dict[str, float]) -> GameConfig:
     from dataclasses import replace
 
-    changes: dict[str, float] = {}
+    changes: dict[str, Any] = {}
     if "capture_radius" in overrides:
         changes["capture_radius"] = overrides["capture_radius"]
     if "dt" in overrides:

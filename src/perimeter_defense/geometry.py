@@ -71,7 +71,8 @@ def _payoff_curvature(theta: float, cos_phi: float, psi: float, rho: float, nu: 
     s = math.sqrt(s2)
     sin_t = math.sin(theta)
     dd_tau_d = cos_phi * math.cos(theta) / s - cos_phi * cos_phi * sin_t * sin_t * u / max(
-        s2 * s, 1e-300)
+        s2 * s, 1e-300
+    )
     dist = math.sqrt(max(rho * rho + 1.0 - 2.0 * rho * math.cos(psi - theta), 1e-300))
     d_dist = -rho * math.sin(psi - theta) / dist
     dd_dist = (rho * math.cos(psi - theta) - d_dist * d_dist) / dist
@@ -302,16 +303,28 @@ def _matrix_row(phi_d, psi_d, psi_a, rho, allowed, nu, negative_only, theta_out,
 def _matrix_serial(phi_d, psi_d, psi_a, rho, allowed, nu, negative_only, theta_out, p_out):
     for g in range(phi_d.shape[0]):
         for i in range(phi_d.shape[1]):
-            _matrix_row(phi_d, psi_d, psi_a, rho, allowed, nu, negative_only, theta_out, p_out,
-                        g, i)
+            _matrix_row(
+                phi_d, psi_d, psi_a, rho, allowed, nu, negative_only, theta_out, p_out, g, i
+            )
 
 
 @numba.njit(cache=True, parallel=True)
 def _matrix_parallel(phi_d, psi_d, psi_a, rho, allowed, nu, negative_only, theta_out, p_out):
     b, n = phi_d.shape
     for row in numba.prange(b * n):
-        _matrix_row(phi_d, psi_d, psi_a, rho, allowed, nu, negative_only, theta_out, p_out,
-                    row // n, row % n)
+        _matrix_row(
+            phi_d,
+            psi_d,
+            psi_a,
+            rho,
+            allowed,
+            nu,
+            negative_only,
+            theta_out,
+            p_out,
+            row // n,
+            row % n,
+        )
 
 
 def solve_matrix(
@@ -347,12 +360,17 @@ def solve_matrix(
     if parallel is None:
         parallel = b * n * m > PARALLEL_THRESHOLD
     kernel = _matrix_parallel if parallel else _matrix_serial
-    kernel(np.ascontiguousarray(defenders[..., 1], dtype=float),
-           np.ascontiguousarray(defenders[..., 0], dtype=float),
-           np.ascontiguousarray(np.arctan2(intruders[..., 1], intruders[..., 0])),
-           np.ascontiguousarray(np.hypot(intruders[..., 0], intruders[..., 1]) / radius),
-           np.ascontiguousarray(allowed, dtype=np.bool_), float(speed_ratio), bool(negative_only),
-           theta, payoff)
+    kernel(
+        np.ascontiguousarray(defenders[..., 1], dtype=float),
+        np.ascontiguousarray(defenders[..., 0], dtype=float),
+        np.ascontiguousarray(np.arctan2(intruders[..., 1], intruders[..., 0])),
+        np.ascontiguousarray(np.hypot(intruders[..., 0], intruders[..., 1]) / radius),
+        np.ascontiguousarray(allowed, dtype=np.bool_),
+        float(speed_ratio),
+        bool(negative_only),
+        theta,
+        payoff,
+    )
     payoff *= radius
     return theta, payoff
 
@@ -392,15 +410,23 @@ def _lazy_argmin_flat(defenders, intruders, allowed, radius, nu, over_defenders,
                     x, y = intruders[g, a, 0], intruders[g, a, 1]
                     rel = math.atan2(y, x) - defenders[g, d, 0]
                     rho = math.hypot(x, y) / radius
-                    bounds[i] = radius * (math.acos(math.cos(defenders[g, d, 1]) * math.cos(rel))
-                                          - max(rho - 1.0, 0.0) / nu)
+                    bounds[i] = radius * (
+                        math.acos(math.cos(defenders[g, d, 1]) * math.cos(rel))
+                        - max(rho - 1.0, 0.0) / nu
+                    )
             for i in np.argsort(bounds, kind="mergesort"):
                 if bounds[i] == math.inf or bounds[i] > best:
                     break
                 d = i if over_defenders else o
                 a = o if over_defenders else i
-                p = _pair_payoff(defenders[g, d, 0], defenders[g, d, 1], intruders[g, a, 0],
-                                 intruders[g, a, 1], radius, nu)
+                p = _pair_payoff(
+                    defenders[g, d, 0],
+                    defenders[g, d, 1],
+                    intruders[g, a, 0],
+                    intruders[g, a, 1],
+                    radius,
+                    nu,
+                )
                 if p < best or (p == best and i < best_i):
                     best = p
                     best_i = i
@@ -433,15 +459,24 @@ def lazy_argmin(
     shape = (b, m) if over_defenders else (b, n)
     index = np.empty(shape, dtype=np.int64)
     value = np.empty(shape)
-    _lazy_argmin_flat(np.ascontiguousarray(defenders, dtype=float),
-                      np.ascontiguousarray(intruders, dtype=float),
-                      np.ascontiguousarray(allowed, dtype=np.bool_), float(radius),
-                      float(speed_ratio), over_defenders, index, value)
+    _lazy_argmin_flat(
+        np.ascontiguousarray(defenders, dtype=float),
+        np.ascontiguousarray(intruders, dtype=float),
+        np.ascontiguousarray(allowed, dtype=np.bool_),
+        float(radius),
+        float(speed_ratio),
+        over_defenders,
+        index,
+        value,
+    )
     return index, value
 
 
 def negative_payoffs(
-    defenders: np.ndarray, intruders: np.ndarray, allowed: np.ndarray, radius: float,
+    defenders: np.ndarray,
+    intruders: np.ndarray,
+    allowed: np.ndarray,
+    radius: float,
     speed_ratio: float = 1.0,
 ) -> np.ndarray:
     """Payoff of every allowed pair that can be negative, ``+inf`` elsewhere.
@@ -520,8 +555,13 @@ def solve_pairs(
         parallel = psi_d.shape[0] > PARALLEL_THRESHOLD
     kernel = _solve_flat_parallel if parallel else _solve_flat
     kernel(
-        np.ascontiguousarray(psi_d), np.ascontiguousarray(phi_d), np.ascontiguousarray(psi_a),
-        np.ascontiguousarray(rho), float(speed_ratio), theta, payoff,
+        np.ascontiguousarray(psi_d),
+        np.ascontiguousarray(phi_d),
+        np.ascontiguousarray(psi_a),
+        np.ascontiguousarray(rho),
+        float(speed_ratio),
+        theta,
+        payoff,
     )
     return wrap_angle(theta).reshape(shape), (radius * payoff).reshape(shape)
 
@@ -587,14 +627,21 @@ def radial_payoff_bound(
     rho = np.broadcast_to(np.hypot(intruders[..., 0], intruders[..., 1]) / radius, shape).ravel()
     out = np.empty(psi_d.shape[0])
     _radial_bound_flat(
-        np.ascontiguousarray(psi_d), np.ascontiguousarray(phi_d), np.ascontiguousarray(psi_a),
-        np.ascontiguousarray(rho), float(speed_ratio), out,
+        np.ascontiguousarray(psi_d),
+        np.ascontiguousarray(phi_d),
+        np.ascontiguousarray(psi_a),
+        np.ascontiguousarray(rho),
+        float(speed_ratio),
+        out,
     )
     return (radius * out).reshape(shape)
 
 
 def target_times(
-    defender: np.ndarray, intruder: np.ndarray, theta: np.ndarray, radius: float,
+    defender: np.ndarray,
+    intruder: np.ndarray,
+    theta: np.ndarray,
+    radius: float,
     speed_ratio: float = 1.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Target times ``(tau_D, tau_A)`` to the breaching point at relative angle ``theta``.
@@ -649,8 +696,9 @@ def solve_pair_scipy(
     for lo, hi in ((psi - half, psi), (psi, psi + half)):
         if hi - lo <= 0:
             continue
-        res = minimize_scalar(negative_payoff, bounds=(lo, hi), method="bounded",
-                              options={"xatol": 1e-10})
+        res = minimize_scalar(
+            negative_payoff, bounds=(lo, hi), method="bounded", options={"xatol": 1e-10}
+        )
         for t in (res.x, lo, hi):
             value = negative_payoff(t)
             if value < best_value:

@@ -17,8 +17,8 @@ import torch
 from .errors import PerimeterDefenseError
 from .features import FeatureConfig, LearningInputs, learning_inputs, local_candidate_payoffs
 from .game import Game
-from .perception import Observation, PerceptionConfig, observe
 from .negotiation import resolve_conflicts
+from .perception import Observation, PerceptionConfig, observe
 from .policies import Policy, register_policy
 from .training import load_checkpoint
 
@@ -59,9 +59,14 @@ class LearnedPolicy(Policy):
 
     kind = "gnn"
 
-    def __init__(self, checkpoint: str | os.PathLike | None = None,
-                 catchable: str = "prefer", commit: bool = True,
-                 negotiation_rounds: int | None = None, threads: int | None = 1) -> None:
+    def __init__(
+        self,
+        checkpoint: str | os.PathLike | None = None,
+        catchable: str = "prefer",
+        commit: bool = True,
+        negotiation_rounds: int | None = None,
+        threads: int | None = 1,
+    ) -> None:
         if threads is not None:
             # the network is tiny: extra threads only add synchronisation (measured 6 ms vs
             # 80 ms per decision at N = 100 on a busy 2-core machine)
@@ -92,15 +97,18 @@ class LearnedPolicy(Policy):
             negotiation_rounds = self.model.config.hops if self.kind == "gnn" else 0
         if negotiation_rounds < 0:
             raise PerimeterDefenseError(
-                f"negotiation_rounds must be >= 0; got {negotiation_rounds}")
+                f"negotiation_rounds must be >= 0; got {negotiation_rounds}"
+            )
         self.negotiation_rounds = negotiation_rounds
 
     def _perception(self, game: Game) -> PerceptionConfig:
         """The game's perception with the counts and range the network was trained with."""
-        return replace(game.perception_config,
-                       n_intruder_features=self.sensing["n_intruder_features"],
-                       n_defender_features=self.sensing["n_defender_features"],
-                       communication_range=self.sensing["communication_range"])
+        return replace(
+            game.perception_config,
+            n_intruder_features=self.sensing["n_intruder_features"],
+            n_defender_features=self.sensing["n_defender_features"],
+            communication_range=self.sensing["communication_range"],
+        )
 
     def act(self, game: Game) -> np.ndarray:
         obs, inputs, slot_p = self.inputs(game)
@@ -118,8 +126,9 @@ class LearnedPolicy(Policy):
             priority = torch.softmax(logits, -1).numpy().astype(np.float64)
         if self.commit:
             priority = priority + self._winning_pursuits(obs, slot_p)
-        slot = resolve_conflicts(obs.candidates, allowed, priority, obs.adjacency,
-                                 self.negotiation_rounds)
+        slot = resolve_conflicts(
+            obs.candidates, allowed, priority, obs.adjacency, self.negotiation_rounds
+        )
         targets = np.take_along_axis(obs.candidates, np.maximum(slot, 0)[..., None], -1)[..., 0]
         targets = np.where((slot >= 0) & game.defender_alive, targets, -1).astype(np.int64)
         self.previous = targets
@@ -132,14 +141,22 @@ class LearnedPolicy(Policy):
         if perception == game.perception_config:
             obs = game.observation()
         else:
-            obs = observe(game.defenders, game.intruders, game.radius, game.defender_alive,
-                          game.intruder_alive, perception)
+            obs = observe(
+                game.defenders,
+                game.intruders,
+                game.radius,
+                game.defender_alive,
+                game.intruder_alive,
+                perception,
+            )
         slot_p = None
         if self.features.payoff_feature:  # each defender solves its own F_A pairs
-            slot_p = local_candidate_payoffs(obs, game.defenders, game.intruders, game.radius,
-                                             game.config.speed_ratio)
-        inputs = learning_inputs(obs, game.radius, None, game.defender_alive, self.features,
-                                 slot_payoffs=slot_p)
+            slot_p = local_candidate_payoffs(
+                obs, game.defenders, game.intruders, game.radius, game.config.speed_ratio
+            )
+        inputs = learning_inputs(
+            obs, game.radius, None, game.defender_alive, self.features, slot_payoffs=slot_p
+        )
         return obs, inputs, slot_p
 
     def _winning_pursuits(self, obs: Observation, slot_p: np.ndarray | None) -> np.ndarray:
@@ -210,6 +227,8 @@ def decision_latency(
             with torch.inference_mode():
                 policy.model(x, s, m)
             net_times.append(time.perf_counter() - t0)
-        out[n] = {"act_ms": 1000 * float(np.median(act_times[1:])),
-                  "network_ms": 1000 * float(np.median(net_times[1:]))}
+        out[n] = {
+            "act_ms": 1000 * float(np.median(act_times[1:])),
+            "network_ms": 1000 * float(np.median(net_times[1:])),
+        }
     return out

@@ -91,8 +91,9 @@ class GraphFilter(nn.Module):
     def __init__(self, in_channels: int, out_channels: int, hops: int) -> None:
         super().__init__()
         self.hops = hops
-        self.taps = nn.ModuleList(nn.Linear(in_channels, out_channels, bias=False)
-                                  for _ in range(hops + 1))
+        self.taps = nn.ModuleList(
+            nn.Linear(in_channels, out_channels, bias=False) for _ in range(hops + 1)
+        )
         self.bias = nn.Parameter(torch.zeros(out_channels))
 
     def forward(self, x: torch.Tensor, shift: torch.Tensor) -> torch.Tensor:
@@ -127,8 +128,9 @@ class DecisionNetwork(nn.Module):
             width = c
         self.readout = nn.Linear(width, config.n_candidates)
 
-    def forward(self, x: torch.Tensor, shift: torch.Tensor,
-                candidate_mask: torch.Tensor) -> torch.Tensor:
+    def forward(
+        self, x: torch.Tensor, shift: torch.Tensor, candidate_mask: torch.Tensor
+    ) -> torch.Tensor:
         z = self.encoder(x)
         for f in self.filters:
             z = torch.relu(f(z, shift))
@@ -155,12 +157,16 @@ def block_diagonal_shift(shifts: list[np.ndarray]) -> torch.Tensor:
         cols.append(c + offset)
         vals.append(s[r, c])
         offset += s.shape[0]
-    index = torch.as_tensor(np.stack([np.concatenate(rows or [np.zeros(0, int)]),
-                                      np.concatenate(cols or [np.zeros(0, int)])]),
-                            dtype=torch.long)
+    index = torch.as_tensor(
+        np.stack(
+            [np.concatenate(rows or [np.zeros(0, int)]), np.concatenate(cols or [np.zeros(0, int)])]
+        ),
+        dtype=torch.long,
+    )
     values = torch.as_tensor(np.concatenate(vals or [np.zeros(0)]), dtype=torch.float32)
-    return torch.sparse_coo_tensor(index, values, (offset, offset),
-                                   check_invariants=True).coalesce()
+    return torch.sparse_coo_tensor(
+        index, values, (offset, offset), check_invariants=True
+    ).coalesce()
 
 
 @dataclass
@@ -178,8 +184,9 @@ class PaddedBatch:
     valid: torch.Tensor = field(default_factory=lambda: torch.zeros(0, dtype=torch.bool))
 
 
-def pad_games(xs: list[np.ndarray], shifts: list[np.ndarray],
-              masks: list[np.ndarray]) -> PaddedBatch:
+def pad_games(
+    xs: list[np.ndarray], shifts: list[np.ndarray], masks: list[np.ndarray]
+) -> PaddedBatch:
     """Stack games ``x (N_g, D)``, ``S (N_g, N_g)``, ``mask (N_g, F_A)`` into one padded batch."""
     b = len(xs)
     n = max((x.shape[0] for x in xs), default=0)
@@ -192,5 +199,6 @@ def pad_games(xs: list[np.ndarray], shifts: list[np.ndarray],
     for g in range(b):
         k = xs[g].shape[0]
         x[g, :k], s[g, :k, :k], m[g, :k], v[g, :k] = xs[g], shifts[g], masks[g], True
-    return PaddedBatch(torch.from_numpy(x), torch.from_numpy(s), torch.from_numpy(m),
-                       torch.from_numpy(v))
+    return PaddedBatch(
+        torch.from_numpy(x), torch.from_numpy(s), torch.from_numpy(m), torch.from_numpy(v)
+    )

@@ -27,7 +27,7 @@ from .errors import PerimeterDefenseError
 def _best(priority: np.ndarray, open_slots: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Best open slot of each defender and whether it has one."""
     masked = np.where(open_slots, priority, -np.inf)
-    return masked.argmax(-1), open_slots.any(-1)
+    return masked.argmax(-1), np.asarray(open_slots.any(-1))
 
 
 def resolve_conflicts(
@@ -69,7 +69,8 @@ def resolve_conflicts(
         strength = np.where(active, priority[rows[0], rows[1], slot], -np.inf)
         rival = linked & (claim[:, :, None] == claim[:, None, :]) & (claim[:, :, None] >= 0)
         stronger = (strength[:, None, :] > strength[:, :, None]) | (
-            (strength[:, None, :] == strength[:, :, None]) & earlier)
+            (strength[:, None, :] == strength[:, :, None]) & earlier
+        )
         loses = (rival & stronger).any(-1)
         if not loses.any():
             break
@@ -91,8 +92,10 @@ def resolve_conflicts_reference(
     b, n, f = candidates.shape
     out = np.full((b, n), -1, dtype=np.int64)
     for g in range(b):
-        ok = [[bool(allowed[g, i, s]) and candidates[g, i, s] >= 0 for s in range(f)]
-              for i in range(n)]
+        ok = [
+            [bool(allowed[g, i, s]) and candidates[g, i, s] >= 0 for s in range(f)]
+            for i in range(n)
+        ]
 
         def best(i: int, open_i: list[bool], g: int = g) -> int:
             slots = [s for s in range(f) if open_i[s]]

@@ -37,7 +37,9 @@ class PerceptionConfig:
                 f"field_of_view must lie in (0, 2 pi]; got {self.field_of_view!r}"
             )
         if not self.sensing_range > 0:
-            raise PerimeterDefenseError(f"sensing_range must be positive; got {self.sensing_range!r}")
+            raise PerimeterDefenseError(
+                f"sensing_range must be positive; got {self.sensing_range!r}"
+            )
         if self.n_intruder_features < 1 or self.n_defender_features < 0:
             raise PerimeterDefenseError(
                 f"feature counts must be >= 1 and >= 0; got {self.n_intruder_features}, "
@@ -179,8 +181,9 @@ def observe(
         nearest = np.argsort(masked, axis=-1, kind="stable")[..., :k]  # (B, N, k)
         valid = np.take_along_axis(masked, nearest, axis=-1) < np.inf
         psi_a = np.arctan2(intruders[..., 1], intruders[..., 0])  # (B, M)
-        rel = wrap_angle(np.take_along_axis(psi_a[:, None, :].repeat(n, 1), nearest, -1)
-                         - defenders[..., 0:1])
+        rel = wrap_angle(
+            np.take_along_axis(psi_a[:, None, :].repeat(n, 1), nearest, -1) - defenders[..., 0:1]
+        )
         # clockwise = decreasing relative azimuth; empty slots go last
         key = np.where(valid, -rel, np.inf)
         order = np.argsort(key, axis=-1, kind="stable")
@@ -198,12 +201,17 @@ def observe(
     )
     xyz = dome_to_cartesian(defenders, radius)
     safe = np.maximum(neighbours, 0)
-    rel_xyz = np.take_along_axis(xyz[:, None, :, :].repeat(n, 1) if n else xyz[:, None],
-                                 safe[..., None], axis=2) - xyz[:, :, None, :]
+    rel_xyz = (
+        np.take_along_axis(
+            xyz[:, None, :, :].repeat(n, 1) if n else xyz[:, None], safe[..., None], axis=2
+        )
+        - xyz[:, :, None, :]
+    )
     scale = max(config.communication_range, 1e-12)
     d_features = np.where(n_mask[..., None], rel_xyz / scale, 0.0)
-    return Observation(sensed, candidates, mask, features, neighbours, n_mask, d_features,
-                       adjacency, shift)
+    return Observation(
+        sensed, candidates, mask, features, neighbours, n_mask, d_features, adjacency, shift
+    )
 
 
 def perceived(observation: Observation) -> np.ndarray:

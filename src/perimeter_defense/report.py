@@ -91,15 +91,31 @@ class ReproduceConfig:
     def __post_init__(self) -> None:
         if self.mode not in MODES:
             raise PerimeterDefenseError(f"unknown mode {self.mode!r}; choose one of {MODES}")
-        for name in ("sizes", "policies", "snapshot_sizes", "radius_factors", "study_sizes",
-                     "radius_policies",
-                     "demonstrations", "sensed"):
+        for name in (
+            "sizes",
+            "policies",
+            "snapshot_sizes",
+            "radius_factors",
+            "study_sizes",
+            "radius_policies",
+            "demonstrations",
+            "sensed",
+        ):
             object.__setattr__(self, name, tuple(getattr(self, name)))
             if not getattr(self, name):
                 raise PerimeterDefenseError(f"{name} must not be empty")
-        for name in ("trials", "radius_trials", "study_trials", "study_samples", "study_epochs",
-                     "full_samples", "full_epochs", "endgame_size", "radius_team_size",
-                     "expert_scale_size"):
+        for name in (
+            "trials",
+            "radius_trials",
+            "study_trials",
+            "study_samples",
+            "study_epochs",
+            "full_samples",
+            "full_epochs",
+            "endgame_size",
+            "radius_team_size",
+            "expert_scale_size",
+        ):
             if getattr(self, name) < 1:
                 raise PerimeterDefenseError(f"{name} must be at least 1; got {getattr(self, name)}")
         if any(r <= 0 or not math.isfinite(r) for r in self.radius_factors):
@@ -111,13 +127,21 @@ class ReproduceConfig:
 #: What ``--quick`` changes from the paper-sized defaults to finish in minutes: fewer trials
 #: outside the main sweep, and small study networks (3 epochs on a few thousand states).
 QUICK_SETTINGS: dict[str, Any] = {
-    "radius_trials": 3, "study_sizes": (10, 20, 40), "study_trials": 3,
-    "demonstrations": (100, 300, 1000, 1800), "study_samples": 3000, "study_epochs": 3,
+    "radius_trials": 3,
+    "study_sizes": (10, 20, 40),
+    "study_trials": 3,
+    "demonstrations": (100, 300, 1000, 1800),
+    "study_samples": 3000,
+    "study_epochs": 3,
 }
 
 
-def sized_config(mode: str = "quick", sizes: Sequence[int] | None = None,
-                 trials: int | None = None, seed: int = 0) -> ReproduceConfig:
+def sized_config(
+    mode: str = "quick",
+    sizes: Sequence[int] | None = None,
+    trials: int | None = None,
+    seed: int = 0,
+) -> ReproduceConfig:
     """The paper's experiments, or all of them scaled to the given team sizes and trials.
 
     With ``sizes``, every sweep stays within them: the top views use the smallest, middle and
@@ -130,21 +154,33 @@ def sized_config(mode: str = "quick", sizes: Sequence[int] | None = None,
         base = replace(base, **QUICK_SETTINGS)
     changes: dict[str, Any] = {}
     if trials is not None:
-        changes.update(trials=trials, radius_trials=min(trials, base.radius_trials),
-                       study_trials=min(trials, base.study_trials))
+        changes.update(
+            trials=trials,
+            radius_trials=min(trials, base.radius_trials),
+            study_trials=min(trials, base.study_trials),
+        )
     if sizes is not None:
         sizes = tuple(sorted(set(sizes)))
         middle = sizes[len(sizes) // 2]
         studies = tuple(n for n in sizes if 10 <= n <= 50) or sizes
         changes.update(
-            sizes=sizes, snapshot_sizes=tuple(dict.fromkeys((sizes[0], middle, sizes[-1]))),
+            sizes=sizes,
+            snapshot_sizes=tuple(dict.fromkeys((sizes[0], middle, sizes[-1]))),
             endgame_size=max([n for n in sizes if n <= 20] or [sizes[0]]),
             radius_team_size=max([n for n in sizes if n <= 40] or [sizes[0]]),
-            study_sizes=studies, expert_scale_size=min(base.expert_scale_size,
-                                                       max(10 * sizes[-1], 50)))
+            study_sizes=studies,
+            expert_scale_size=min(base.expert_scale_size, max(10 * sizes[-1], 50)),
+        )
         if sizes[-1] < 10:  # a toy run: small networks, two settings per study
-            changes.update(radius_factors=(1.0, 2.0), demonstrations=(40, 120), sensed=(1, 3),
-                           study_samples=200, study_epochs=1, full_samples=200, full_epochs=1)
+            changes.update(
+                radius_factors=(1.0, 2.0),
+                demonstrations=(40, 120),
+                sensed=(1, 3),
+                study_samples=200,
+                study_epochs=1,
+                full_samples=200,
+                full_epochs=1,
+            )
     return replace(base, **changes)
 
 
@@ -187,15 +223,16 @@ def _availability(run: _Run) -> None:
         else:
             run.available.append(name)
     if not run.available:
-        raise PerimeterDefenseError("no policy of the sweep is available: "
-                                    + "; ".join(run.unavailable.values()))
+        raise PerimeterDefenseError(
+            "no policy of the sweep is available: " + "; ".join(run.unavailable.values())
+        )
 
 
-def _sweep(run: _Run, name: str, config: EvaluationConfig | list[EvaluationConfig]
-           ) -> list[dict[str, Any]]:
+def _sweep(
+    run: _Run, name: str, config: EvaluationConfig | list[EvaluationConfig]
+) -> list[dict[str, Any]]:
     start = time.perf_counter()
-    result = evaluate(config, run.out / "sweeps" / name, workers=run.workers,
-                      progress=run.progress)
+    result = evaluate(config, run.out / "sweeps" / name, workers=run.workers, progress=run.progress)
     run.timings[name] = time.perf_counter() - start
     return result.rows
 
@@ -217,9 +254,15 @@ def _import_library(module: str, names: Sequence[str]):
     return mod
 
 
-def _train_network(run: _Run, tag: str, samples: int, epochs: int, model: str,
-                   n_intruder_features: int = 10, max_train_samples: int | None = None
-                   ) -> tuple[str, int]:
+def _train_network(
+    run: _Run,
+    tag: str,
+    samples: int,
+    epochs: int,
+    model: str,
+    n_intruder_features: int = 10,
+    max_train_samples: int | None = None,
+) -> tuple[str, int]:
     """Generate (or reuse) a demonstration set and train one network.
 
     Returns the best checkpoint and the number of training states it saw.
@@ -227,14 +270,25 @@ def _train_network(run: _Run, tag: str, samples: int, epochs: int, model: str,
     datagen = _import_library("datagen", ("DatagenConfig", "generate"))
     training = _import_library("training", ("TrainConfig", "train"))
     data = run.out / "work" / f"data-{samples}-nf{n_intruder_features}"
-    datagen.generate(datagen.DatagenConfig(samples=samples, seed=run.config.seed,
-                                           n_intruder_features=n_intruder_features,
-                                           shard_size=min(2000, samples)),
-                     data, workers=run.workers or os.cpu_count() or 1, progress=run.progress)
-    result = training.train(data, run.out / "work" / f"train-{tag}",
-                            training.TrainConfig(model=model, epochs=epochs, seed=run.config.seed,
-                                                 max_train_samples=max_train_samples),
-                            progress=run.progress)
+    datagen.generate(
+        datagen.DatagenConfig(
+            samples=samples,
+            seed=run.config.seed,
+            n_intruder_features=n_intruder_features,
+            shard_size=min(2000, samples),
+        ),
+        data,
+        workers=run.workers or os.cpu_count() or 1,
+        progress=run.progress,
+    )
+    result = training.train(
+        data,
+        run.out / "work" / f"train-{tag}",
+        training.TrainConfig(
+            model=model, epochs=epochs, seed=run.config.seed, max_train_samples=max_train_samples
+        ),
+        progress=run.progress,
+    )
     return str(result["best"]), int(result["train_samples"])
 
 
@@ -243,8 +297,9 @@ def _full_models(run: _Run) -> None:
     cfg = run.config
     for model in ("gnn", "mlp"):
         if model in cfg.policies:
-            run.checkpoints[model], _ = _train_network(run, model, cfg.full_samples,
-                                                       cfg.full_epochs, model)
+            run.checkpoints[model], _ = _train_network(
+                run, model, cfg.full_samples, cfg.full_epochs, model
+            )
     run.timings["retrain"] = time.perf_counter() - start
 
 
@@ -256,21 +311,29 @@ def _top_views(run: _Run) -> dict[str, Any]:
     policy = "gnn" if "gnn" in run.available else run.available[0]
     panels = [top_view_of(_cell(run, policy, n, cfg.seed)) for n in cfg.snapshot_sizes]
     figures["fig6_top_views"] = plot_top_views(
-        panels, title=f"{policy}: top views at the end of the game (seed Figure 6)")
+        panels, title=f"{policy}: top views at the end of the game (seed Figure 6)"
+    )
     end = [p for p in ("gnn", "greedy", "random", "mlp") if p in run.available]
     panels = [top_view_of(_cell(run, p, cfg.endgame_size, cfg.seed)) for p in end]
     figures["fig7_endgames"] = plot_top_views(
-        panels, ncols=min(2, len(panels)),
-        title=f"the same {cfg.endgame_size} vs {cfg.endgame_size} game at its end "
-              "(seed Figure 7)")
+        panels,
+        ncols=min(2, len(panels)),
+        title=f"the same {cfg.endgame_size} vs {cfg.endgame_size} game at its end (seed Figure 7)",
+    )
     return figures
 
 
 def _cell(run: _Run, policy: str, n: int, seed: int, **options: Any) -> Cell:
     from .evaluation import DEFAULT_REPLAN_EVERY
 
-    return Cell(policy, n, seed, replan_every=DEFAULT_REPLAN_EVERY.get(policy, 1),
-                checkpoint=run.checkpoints.get(policy), **options)
+    return Cell(
+        policy,
+        n,
+        seed,
+        replan_every=DEFAULT_REPLAN_EVERY.get(policy, 1),
+        checkpoint=run.checkpoints.get(policy),
+        **options,
+    )
 
 
 def _radius_rows(run: _Run) -> list[dict[str, Any]]:
@@ -278,13 +341,21 @@ def _radius_rows(run: _Run) -> list[dict[str, Any]]:
 
     cfg = run.config
     policies = tuple(p for p in cfg.radius_policies if p in run.available) or (run.available[0],)
-    return _sweep(run, "radius", [
-        EvaluationConfig(
-            policies=policies, sizes=(cfg.radius_team_size,), trials=cfg.radius_trials,
-            seed=cfg.seed, radius=factor * radius_for(cfg.radius_team_size),
-            checkpoints={p: run.checkpoints[p] for p in policies if p in run.checkpoints})
-        for factor in cfg.radius_factors
-    ])
+    return _sweep(
+        run,
+        "radius",
+        [
+            EvaluationConfig(
+                policies=policies,
+                sizes=(cfg.radius_team_size,),
+                trials=cfg.radius_trials,
+                seed=cfg.seed,
+                radius=factor * radius_for(cfg.radius_team_size),
+                checkpoints={p: run.checkpoints[p] for p in policies if p in run.checkpoints},
+            )
+            for factor in cfg.radius_factors
+        ],
+    )
 
 
 def _study_rows(run: _Run) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
@@ -295,26 +366,40 @@ def _study_rows(run: _Run) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     start = time.perf_counter()
     demos: dict[str, int] = {}
     for count in cfg.demonstrations:
-        ckpt, used = _train_network(run, f"gnn-demos-{count}", samples, cfg.study_epochs,
-                                    "gnn", max_train_samples=count)
+        ckpt, used = _train_network(
+            run, f"gnn-demos-{count}", samples, cfg.study_epochs, "gnn", max_train_samples=count
+        )
         demos[ckpt] = used
     sensed: dict[int, str] = {}
     for k in cfg.sensed:
-        sensed[k], _ = _train_network(run, f"gnn-nf{k}", samples, cfg.study_epochs, "gnn",
-                                      n_intruder_features=k)
+        sensed[k], _ = _train_network(
+            run, f"gnn-nf{k}", samples, cfg.study_epochs, "gnn", n_intruder_features=k
+        )
     run.timings["study networks"] = time.perf_counter() - start
 
     def study(checkpoint: str, k: int = 10) -> EvaluationConfig:
-        return EvaluationConfig(policies=("gnn",), sizes=cfg.study_sizes,
-                                trials=cfg.study_trials, seed=cfg.seed, n_intruder_features=k,
-                                checkpoints={"gnn": checkpoint})
+        return EvaluationConfig(
+            policies=("gnn",),
+            sizes=cfg.study_sizes,
+            trials=cfg.study_trials,
+            seed=cfg.seed,
+            n_intruder_features=k,
+            checkpoints={"gnn": checkpoint},
+        )
 
     configs = [study(c) for c in demos] + [study(c, k) for k, c in sensed.items()]
     rows = _sweep(run, "studies", configs)
-    demo_rows = [{**r, "demonstrations": demos[r["checkpoint"]]} for r in rows
-                 if r["checkpoint"] in demos and r["n_intruder_features"] == 10]
-    sensed_rows = [r for r in rows if r["checkpoint"] in sensed.values()
-                   and sensed.get(r["n_intruder_features"]) == r["checkpoint"]]
+    demo_rows = [
+        {**r, "demonstrations": demos[r["checkpoint"]]}
+        for r in rows
+        if r["checkpoint"] in demos and r["n_intruder_features"] == 10
+    ]
+    sensed_rows = [
+        r
+        for r in rows
+        if r["checkpoint"] in sensed.values()
+        and sensed.get(r["n_intruder_features"]) == r["checkpoint"]
+    ]
     return demo_rows, sensed_rows
 
 
@@ -347,8 +432,11 @@ def _fmt_map(values: dict, digits: int = 2) -> str:
     return ", ".join(f"{key(k)}: {v:.{digits}f}" for k, v in values.items())
 
 
-def check_claims(run_rows: dict[str, list[dict[str, Any]]], unavailable: dict[str, str],
-                 expert_step: tuple[int, float, int] | None = None) -> list[Claim]:
+def check_claims(
+    run_rows: dict[str, list[dict[str, Any]]],
+    unavailable: dict[str, str],
+    expert_step: tuple[int, float, int] | None = None,
+) -> list[Claim]:
     """Each claim of GAME.md section 8, decided by our rows.
 
     Args:
@@ -369,8 +457,10 @@ def check_claims(run_rows: dict[str, list[dict[str, Any]]], unavailable: dict[st
         gone = [n for n in names if n not in policies]
         if not gone:
             return None
-        return "; ".join(f"{n} " + ("not available (see Not run)" if n in unavailable
-                                    else "not in the sweep") for n in gone)
+        return "; ".join(
+            f"{n} " + ("not available (see Not run)" if n in unavailable else "not in the sweep")
+            for n in gone
+        )
 
     # 1. gnn close to the expert at small N
     text = "gnn is close to the expert at small N (0.80-0.95 of its captures)"
@@ -380,8 +470,13 @@ def check_claims(run_rows: dict[str, list[dict[str, Any]]], unavailable: dict[st
     else:
         r = _ratios(comp, "expert", small)
         ok = bool(r) and all(v >= 0.80 for v in r.values())
-        claims.append(Claim(text, "holds" if ok else "does not hold",
-                            f"gnn / expert captures by N: {_fmt_map(r)} (paper 0.80-0.95)"))
+        claims.append(
+            Claim(
+                text,
+                "holds" if ok else "does not hold",
+                f"gnn / expert captures by N: {_fmt_map(r)} (paper 0.80-0.95)",
+            )
+        )
     # 2. gnn beats greedy, random and mlp at every N
     text = "gnn beats greedy, random and mlp at every N"
     why = missing("gnn", "greedy", "random", "mlp")
@@ -395,8 +490,11 @@ def check_claims(run_rows: dict[str, list[dict[str, Any]]], unavailable: dict[st
             ok &= bool(r) and all(v > 1.0 for v in r.values())
             parts.append(f"gnn / {other}: {_fmt_map(r)}")
         # with a baseline missing, one loss still refutes the claim; wins alone cannot confirm it
-        status = ("holds" if ok else "does not hold") if not why else \
-            ("does not hold" if not ok else "not checked")
+        status = (
+            ("holds" if ok else "does not hold")
+            if not why
+            else ("does not hold" if not ok else "not checked")
+        )
         claims.append(Claim(text, status, "; ".join(parts) + (f" ({why})" if why else "")))
     # 3. gnn flat over N
     text = "gnn's fraction caught stays flat as N grows (trained at N = 10)"
@@ -407,9 +505,14 @@ def check_claims(run_rows: dict[str, list[dict[str, Any]]], unavailable: dict[st
         base = frac[("gnn", 10)]
         fr = {n: frac[("gnn", n)] for n in large if ("gnn", n) in frac}
         worst = max(abs(v - base) for v in fr.values())
-        claims.append(Claim(text, "holds" if worst <= 0.10 else "does not hold",
-                            f"at N = 10: {base:.2f}; at N > 10: {_fmt_map(fr)}; largest gap "
-                            f"{worst:.2f} (holds if <= 0.10; paper 0.63 vs 0.53-0.59)"))
+        claims.append(
+            Claim(
+                text,
+                "holds" if worst <= 0.10 else "does not hold",
+                f"at N = 10: {base:.2f}; at N > 10: {_fmt_map(fr)}; largest gap "
+                f"{worst:.2f} (holds if <= 0.10; paper 0.63 vs 0.53-0.59)",
+            )
+        )
     # 4. mlp below random past N = 40
     text = "mlp falls below random past N = 40"
     why = missing("mlp", "random")
@@ -419,8 +522,13 @@ def check_claims(run_rows: dict[str, list[dict[str, Any]]], unavailable: dict[st
     else:
         pairs = {n: (frac[("mlp", n)], frac[("random", n)]) for n in beyond}
         ok = all(m < r for m, r in pairs.values())
-        claims.append(Claim(text, "holds" if ok else "does not hold", ", ".join(
-            f"N = {n}: mlp {m:.2f} vs random {r:.2f}" for n, (m, r) in pairs.items())))
+        claims.append(
+            Claim(
+                text,
+                "holds" if ok else "does not hold",
+                ", ".join(f"N = {n}: mlp {m:.2f} vs random {r:.2f}" for n, (m, r) in pairs.items()),
+            )
+        )
     # 5. more demonstrations help
     text = "more demonstrations help"
     rows = run_rows.get("demonstrations", [])
@@ -430,9 +538,15 @@ def check_claims(run_rows: dict[str, list[dict[str, Any]]], unavailable: dict[st
         means = _means_by(rows, "demonstrations")
         values = list(means.values())
         ok = values[-1] > values[0] and all(b >= a - 0.02 for a, b in zip(values, values[1:]))
-        claims.append(Claim(text, "holds" if ok else "does not hold",
-                            "mean fraction caught by training states: " + _fmt_map(means)
-                            + " (holds if rising, dips <= 0.02)"))
+        claims.append(
+            Claim(
+                text,
+                "holds" if ok else "does not hold",
+                "mean fraction caught by training states: "
+                + _fmt_map(means)
+                + " (holds if rising, dips <= 0.02)",
+            )
+        )
     # 6. larger radius drives captures to zero
     rows = run_rows.get("radius", [])
     fixed = sorted({int(r["team_size"]) for r in rows}) or [40]
@@ -448,8 +562,13 @@ def check_claims(run_rows: dict[str, list[dict[str, Any]]], unavailable: dict[st
             if policy == "gnn" or "gnn" not in {r["policy"] for r in rows}:
                 ok &= ok_p
             parts.append(f"{policy} by R: {_fmt_map(means)}")
-        claims.append(Claim(text, "holds" if ok else "does not hold",
-                            "; ".join(parts) + " (holds if the largest R gives <= 0.05)"))
+        claims.append(
+            Claim(
+                text,
+                "holds" if ok else "does not hold",
+                "; ".join(parts) + " (holds if the largest R gives <= 0.05)",
+            )
+        )
     # 7. more sensed intruders help
     text = "more sensed intruders (N_A^f) help"
     rows = run_rows.get("sensed", [])
@@ -459,9 +578,15 @@ def check_claims(run_rows: dict[str, list[dict[str, Any]]], unavailable: dict[st
         means = _means_by(rows, "n_intruder_features")
         values = list(means.values())
         ok = values[-1] > values[0]
-        claims.append(Claim(text, "holds" if ok else "does not hold",
-                            "mean fraction caught by N_A^f: " + _fmt_map(means)
-                            + " (holds if the largest beats the smallest)"))
+        claims.append(
+            Claim(
+                text,
+                "holds" if ok else "does not hold",
+                "mean fraction caught by N_A^f: "
+                + _fmt_map(means)
+                + " (holds if the largest beats the smallest)",
+            )
+        )
     # 8. the expert scales
     text = "a linear-assignment expert runs at N = 1000 (the paper's stopped at N = 10)"
     if expert_step is None:
@@ -470,11 +595,15 @@ def check_claims(run_rows: dict[str, list[dict[str, Any]]], unavailable: dict[st
         n, seconds, assigned = expert_step
         ok = seconds < 10.0
         big = max((n_ for n_ in sizes if "expert" in policies), default=None)
-        claims.append(Claim(text, "holds" if ok else "does not hold",
-                            f"one expert planning step at N = {n}: {seconds:.2f} s, "
-                            f"{assigned} defenders assigned"
-                            + (f"; whole games played up to N = {big} in the sweep" if big
-                               else "")))
+        claims.append(
+            Claim(
+                text,
+                "holds" if ok else "does not hold",
+                f"one expert planning step at N = {n}: {seconds:.2f} s, "
+                f"{assigned} defenders assigned"
+                + (f"; whole games played up to N = {big} in the sweep" if big else ""),
+            )
+        )
     return claims
 
 
@@ -495,8 +624,12 @@ def _save(fig, path: Path) -> None:
         fig.savefig(tmp, format="png", dpi=110)
 
 
-def reproduce(config: ReproduceConfig | None = None, out: str | os.PathLike = "report",
-              workers: int | None = None, progress: bool = True) -> Path:
+def reproduce(
+    config: ReproduceConfig | None = None,
+    out: str | os.PathLike = "report",
+    workers: int | None = None,
+    progress: bool = True,
+) -> Path:
     """Run the experiments of ``config`` (default ``sized_config("quick")``) and write
     ``out/REPORT.md``; returns its path.
 
@@ -513,17 +646,29 @@ def reproduce(config: ReproduceConfig | None = None, out: str | os.PathLike = "r
         _full_models(run)
     _availability(run)
     policies = tuple(p for p in config.policies if p in run.available)
-    main = _sweep(run, "main", EvaluationConfig(
-        policies=policies, sizes=config.sizes, trials=config.trials, seed=config.seed,
-        checkpoints={p: run.checkpoints[p] for p in policies if p in run.checkpoints}))
+    main = _sweep(
+        run,
+        "main",
+        EvaluationConfig(
+            policies=policies,
+            sizes=config.sizes,
+            trials=config.trials,
+            seed=config.seed,
+            checkpoints={p: run.checkpoints[p] for p in policies if p in run.checkpoints},
+        ),
+    )
     rows: dict[str, list[dict[str, Any]]] = {"main": main}
-    figs: dict[str, Any] = {"fig5_fraction_by_team_size": F.plot_fraction_by_team_size(
-        main, title="fraction of intruders caught (seed Figure 5)")}
+    figs: dict[str, Any] = {
+        "fig5_fraction_by_team_size": F.plot_fraction_by_team_size(
+            main, title="fraction of intruders caught (seed Figure 5)"
+        )
+    }
     figs.update(_top_views(run))
     rows["radius"] = _radius_rows(run)
     figs["fig9_fraction_by_radius"] = F.plot_fraction_by_radius(
-        rows["radius"], title=f"N = {config.radius_team_size}: fraction caught by perimeter "
-                              "radius (seed Figure 9)")
+        rows["radius"],
+        title=f"N = {config.radius_team_size}: fraction caught by perimeter radius (seed Figure 9)",
+    )
     try:
         demo_rows, sensed_rows = _study_rows(run)
     except PerimeterDefenseError as exc:
@@ -531,9 +676,11 @@ def reproduce(config: ReproduceConfig | None = None, out: str | os.PathLike = "r
     else:
         rows["demonstrations"], rows["sensed"] = demo_rows, sensed_rows
         figs["fig8_sample_efficiency"] = F.plot_sample_efficiency(
-            demo_rows, title="gnn: fraction caught by training states (seed Figure 8)")
+            demo_rows, title="gnn: fraction caught by training states (seed Figure 8)"
+        )
         figs["fig10_fraction_by_sensed"] = F.plot_fraction_by_sensed(
-            sensed_rows, title="gnn: fraction caught by intruders sensed (seed Figure 10)")
+            sensed_rows, title="gnn: fraction caught by intruders sensed (seed Figure 10)"
+        )
     seconds, assigned = _expert_scale(run)
     claims = check_claims(rows, run.unavailable, (config.expert_scale_size, seconds, assigned))
 
@@ -542,43 +689,57 @@ def reproduce(config: ReproduceConfig | None = None, out: str | os.PathLike = "r
         _save(fig, figure_dir / f"{name}.png")
     atomic_write_text(out / "tables.csv", tables_csv(main))
     atomic_write_text(out / "tables.md", tables_markdown(main))
-    atomic_write_text(out / "claims.json", json.dumps([asdict(c) for c in claims], indent=1)
-                      + "\n")
+    atomic_write_text(out / "claims.json", json.dumps([asdict(c) for c in claims], indent=1) + "\n")
     run.timings["total"] = time.perf_counter() - start
     order = sorted(figs, key=lambda name: int(name[3:].split("_")[0]))
     text = _report_text(run, rows, order, claims)
     path = out / "REPORT.md"
     atomic_write_text(path, text)
-    atomic_write_text(out / "reproduce.json", json.dumps(
-        {"config": asdict(config), "timings": run.timings, "available": run.available,
-         "unavailable": run.unavailable, "checkpoints": run.checkpoints}, indent=1) + "\n")
+    atomic_write_text(
+        out / "reproduce.json",
+        json.dumps(
+            {
+                "config": asdict(config),
+                "timings": run.timings,
+                "available": run.available,
+                "unavailable": run.unavailable,
+                "checkpoints": run.checkpoints,
+            },
+            indent=1,
+        )
+        + "\n",
+    )
     return path
 
 
 _FIGURE_CAPTIONS = {
     "fig5_fraction_by_team_size": "Figure 5: fraction of intruders caught by team size, "
-                                  "mean ± std over trials.",
+    "mean ± std over trials.",
     "fig6_top_views": "Figure 6: top views at the end of games of several sizes.",
     "fig7_endgames": "Figure 7: the same game at its end under each policy.",
     "fig8_sample_efficiency": "Figure 8: sample efficiency, gnn trained on growing numbers of "
-                              "expert-labelled states.",
+    "expert-labelled states.",
     "fig9_fraction_by_radius": "Figure 9: fraction caught against the perimeter radius.",
     "fig10_fraction_by_sensed": "Figure 10: fraction caught against the number of intruders "
-                                "sensed.",
+    "sensed.",
 }
 
 
-def _report_text(run: _Run, rows: dict[str, list[dict[str, Any]]], figure_names: list[str],
-                 claims: list[Claim]) -> str:
+def _report_text(
+    run: _Run, rows: dict[str, list[dict[str, Any]]], figure_names: list[str], claims: list[Claim]
+) -> str:
     cfg = run.config
     main = rows["main"]
     lines = [
         "# Reproduction report: GNNs for decentralized multi-agent perimeter defense",
         "",
         f"Mode `{cfg.mode}`: "
-        + ("the shipped gnn and mlp networks; the studies of Figures 8 and 10 train small "
-           "networks." if cfg.mode == "quick" else
-           "demonstrations regenerated and every network retrained."),
+        + (
+            "the shipped gnn and mlp networks; the studies of Figures 8 and 10 train small "
+            "networks."
+            if cfg.mode == "quick"
+            else "demonstrations regenerated and every network retrained."
+        ),
         f"Main sweep: policies {', '.join(sorted({r['policy'] for r in main}))}; team sizes "
         f"{', '.join(map(str, cfg.sizes))}; {cfg.trials} trials from seed {cfg.seed} (trial t "
         "uses seed + t, the same scenarios for every policy).",
@@ -592,9 +753,14 @@ def _report_text(run: _Run, rows: dict[str, list[dict[str, Any]]], figure_names:
     ]
     for c in claims:
         lines.append(f"| {c.text} | **{c.status}** | {c.evidence} |")
-    lines += ["", "## Tables", "",
-              "Our numbers, mean ± std over trials, with the paper's in parentheses "
-              "(seed Tables 1-2; GAME.md section 8).", ""]
+    lines += [
+        "",
+        "## Tables",
+        "",
+        "Our numbers, mean ± std over trials, with the paper's in parentheses "
+        "(seed Tables 1-2; GAME.md section 8).",
+        "",
+    ]
     for table in accuracy_tables(main):
         lines += [table_markdown(table), ""]
     lines += [table_markdown(fraction_table(main)), ""]
@@ -605,9 +771,13 @@ def _report_text(run: _Run, rows: dict[str, list[dict[str, Any]]], figure_names:
     for step, seconds in run.timings.items():
         lines.append(f"| {step} | {seconds:.1f} |")
     game_seconds = sum(float(r.get("wall_clock") or 0) for r in main)
-    lines += ["", f"Main sweep: {len(main)} games in {run.timings.get('main', 0.0):.1f} s of wall "
-              f"clock on {run.workers or os.cpu_count()} worker(s) ({game_seconds:.1f} s of "
-              "game time summed over workers; a rerun replays only unfinished games).", ""]
+    lines += [
+        "",
+        f"Main sweep: {len(main)} games in {run.timings.get('main', 0.0):.1f} s of wall "
+        f"clock on {run.workers or os.cpu_count()} worker(s) ({game_seconds:.1f} s of "
+        "game time summed over workers; a rerun replays only unfinished games).",
+        "",
+    ]
     if run.unavailable or run.notes:
         lines += ["## Not run", ""]
         lines += [f"- `{name}`: {why}" for name, why in run.unavailable.items()]

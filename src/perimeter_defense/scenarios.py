@@ -39,7 +39,7 @@ class Scenario:
     """A batch of initial configurations.
 
     Shapes:
-        defenders: ``(B, N, 2)`` of ``[azimuth, elevation]``; intruders: ``(B, M, 2)`` of ``[x, y]``.
+        defenders: ``(B, N, 2)`` ``[azimuth, elevation]``; intruders: ``(B, M, 2)`` ``[x, y]``.
     """
 
     radius: float
@@ -89,8 +89,9 @@ class Scenario:
 
     def game(self, k: int) -> Scenario:
         """The single-game scenario ``k`` of the batch."""
-        return Scenario(self.radius, self.defenders[k : k + 1], self.intruders[k : k + 1],
-                        dict(self.overrides))
+        return Scenario(
+            self.radius, self.defenders[k : k + 1], self.intruders[k : k + 1], dict(self.overrides)
+        )
 
 
 def radius_for(team_size: int, config: ScenarioConfig = ScenarioConfig()) -> float:
@@ -209,8 +210,9 @@ def load_scenario(path: str | os.PathLike) -> Scenario:
     radius = _number(data["radius"], "radius", path)
     defenders = _points(data["defenders"], "defenders", path)
     intruders = _points(data["intruders"], "intruders", path)
-    overrides = {k: _number(data[k], k, path) for k in ("speed_ratio", "capture_radius", "dt")
-                 if k in data}
+    overrides = {
+        k: _number(data[k], k, path) for k in ("speed_ratio", "capture_radius", "dt") if k in data
+    }
     for key, value in overrides.items():
         check_positive(key, value)
     return Scenario(radius, defenders[None], intruders[None], overrides)
@@ -224,11 +226,14 @@ def _number(value: object, key: str, path: Path) -> float:
 
 def _points(value: object, key: str, path: Path) -> np.ndarray:
     if not isinstance(value, list) or not all(
-        isinstance(p, list) and len(p) == 2
+        isinstance(p, list)
+        and len(p) == 2
         and all(isinstance(c, (int, float)) and not isinstance(c, bool) for c in p)
         for p in value
     ):
-        raise PerimeterDefenseError(f"{key!r} in {str(path)!r} must be a list of [a, b] number pairs")
+        raise PerimeterDefenseError(
+            f"{key!r} in {str(path)!r} must be a list of [a, b] number pairs"
+        )
     return np.asarray(value, dtype=float).reshape(-1, 2)
 
 

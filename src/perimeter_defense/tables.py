@@ -34,27 +34,59 @@ PAPER_LARGE_SIZES = (20, 40, 60, 80, 100)
 #: The paper's fraction of intruders caught (GAME.md section 8; seed Tables 1-2, the expert,
 #: greedy, random and mlp rows derived as gnn / comparative accuracy). ``None``: not run.
 PAPER_FRACTION: dict[str, dict[int, float | None]] = {
-    "gnn": dict(zip((2, 4, 6, 8, 10, 20, 40, 60, 80, 100),
-                    (0.40, 0.50, 0.53, 0.63, 0.63, 0.53, 0.59, 0.53, 0.55, 0.54))),
-    "expert": dict(zip((2, 4, 6, 8, 10, 20, 40, 60, 80, 100),
-                       (0.50, 0.57, 0.60, 0.69, 0.66, None, None, None, None, None))),
-    "greedy": dict(zip((2, 4, 6, 8, 10, 20, 40, 60, 80, 100),
-                       (0.35, 0.48, 0.46, 0.50, 0.52, 0.47, 0.37, 0.37, 0.36, 0.36))),
-    "random": dict(zip((2, 4, 6, 8, 10, 20, 40, 60, 80, 100),
-                       (0.30, 0.32, 0.28, 0.26, 0.33, 0.31, 0.32, 0.33, 0.31, 0.28))),
-    "mlp": dict(zip((2, 4, 6, 8, 10, 20, 40, 60, 80, 100),
-                    (0.35, 0.30, 0.33, 0.37, 0.40, 0.44, 0.30, 0.21, 0.17, 0.16))),
+    "gnn": dict(
+        zip(
+            (2, 4, 6, 8, 10, 20, 40, 60, 80, 100),
+            (0.40, 0.50, 0.53, 0.63, 0.63, 0.53, 0.59, 0.53, 0.55, 0.54),
+        )
+    ),
+    "expert": dict(
+        zip(
+            (2, 4, 6, 8, 10, 20, 40, 60, 80, 100),
+            (0.50, 0.57, 0.60, 0.69, 0.66, None, None, None, None, None),
+        )
+    ),
+    "greedy": dict(
+        zip(
+            (2, 4, 6, 8, 10, 20, 40, 60, 80, 100),
+            (0.35, 0.48, 0.46, 0.50, 0.52, 0.47, 0.37, 0.37, 0.36, 0.36),
+        )
+    ),
+    "random": dict(
+        zip(
+            (2, 4, 6, 8, 10, 20, 40, 60, 80, 100),
+            (0.30, 0.32, 0.28, 0.26, 0.33, 0.31, 0.32, 0.33, 0.31, 0.28),
+        )
+    ),
+    "mlp": dict(
+        zip(
+            (2, 4, 6, 8, 10, 20, 40, 60, 80, 100),
+            (0.35, 0.30, 0.33, 0.37, 0.40, 0.44, 0.30, 0.21, 0.17, 0.16),
+        )
+    ),
 }
 
 #: The paper's comparative accuracy of gnn vs each policy, as printed in seed Tables 1-2.
 PAPER_COMPARATIVE: dict[str, dict[int, float]] = {
     "expert": dict(zip(PAPER_SMALL_SIZES, (0.80, 0.87, 0.89, 0.91, 0.95))),
-    "greedy": dict(zip((2, 4, 6, 8, 10, 20, 40, 60, 80, 100),
-                       (1.14, 1.05, 1.14, 1.25, 1.21, 1.13, 1.59, 1.42, 1.52, 1.51))),
-    "random": dict(zip((2, 4, 6, 8, 10, 20, 40, 60, 80, 100),
-                       (1.33, 1.54, 1.88, 2.38, 1.91, 1.71, 1.85, 1.63, 1.77, 1.93))),
-    "mlp": dict(zip((2, 4, 6, 8, 10, 20, 40, 60, 80, 100),
-                    (1.14, 1.67, 1.60, 1.72, 1.58, 1.20, 1.94, 2.55, 3.20, 3.37))),
+    "greedy": dict(
+        zip(
+            (2, 4, 6, 8, 10, 20, 40, 60, 80, 100),
+            (1.14, 1.05, 1.14, 1.25, 1.21, 1.13, 1.59, 1.42, 1.52, 1.51),
+        )
+    ),
+    "random": dict(
+        zip(
+            (2, 4, 6, 8, 10, 20, 40, 60, 80, 100),
+            (1.33, 1.54, 1.88, 2.38, 1.91, 1.71, 1.85, 1.63, 1.77, 1.93),
+        )
+    ),
+    "mlp": dict(
+        zip(
+            (2, 4, 6, 8, 10, 20, 40, 60, 80, 100),
+            (1.14, 1.67, 1.60, 1.72, 1.58, 1.20, 1.94, 2.55, 3.20, 3.37),
+        )
+    ),
 }
 
 #: Order in which policies are listed when present.
@@ -125,11 +157,20 @@ def accuracies(rows: Sequence[dict[str, Any]]) -> list[Accuracy]:
         captures = np.array([int(r["captures"]) for r in group], dtype=float)
         intruders = np.array([_intruders(r) for r in group], dtype=float)
         absolute = captures / n if n else np.zeros_like(captures)
-        fraction = np.divide(captures, intruders, out=np.zeros_like(captures),
-                             where=intruders > 0)
-        out.append(Accuracy(policy, n, len(group), int(captures.sum()), int(intruders.sum()),
-                            float(absolute.mean()), float(absolute.std()),
-                            float(fraction.mean()), float(fraction.std())))
+        fraction = np.divide(captures, intruders, out=np.zeros_like(captures), where=intruders > 0)
+        out.append(
+            Accuracy(
+                policy,
+                n,
+                len(group),
+                int(captures.sum()),
+                int(intruders.sum()),
+                float(absolute.mean()),
+                float(absolute.std()),
+                float(fraction.mean()),
+                float(fraction.std()),
+            )
+        )
     return out
 
 
@@ -151,8 +192,16 @@ def comparisons(rows: Sequence[dict[str, Any]], reference: str = "gnn") -> list[
             seeds = sorted(set(ref) & set(theirs))
             if not seeds:
                 continue
-            out.append(Comparison(reference, other, n, len(seeds),
-                                  sum(ref[s] for s in seeds), sum(theirs[s] for s in seeds)))
+            out.append(
+                Comparison(
+                    reference,
+                    other,
+                    n,
+                    len(seeds),
+                    sum(ref[s] for s in seeds),
+                    sum(theirs[s] for s in seeds),
+                )
+            )
     return out
 
 
@@ -195,8 +244,10 @@ def accuracy_tables(rows: Sequence[dict[str, Any]], reference: str = "gnn") -> l
     acc = accuracies(rows)
     comp = comparisons(rows, reference)
     tables = []
-    for scale, title in (("small", "Accuracy for small scales (N <= 10)"),
-                         ("large", "Accuracy for large scales (N > 10)")):
+    for scale, title in (
+        ("small", "Accuracy for small scales (N <= 10)"),
+        ("large", "Accuracy for large scales (N > 10)"),
+    ):
         sizes = tuple(sorted({a.team_size for a in acc if scale_of(a.team_size) == scale}))
         if not sizes:
             continue
@@ -206,10 +257,17 @@ def accuracy_tables(rows: Sequence[dict[str, Any]], reference: str = "gnn") -> l
             paper: dict[int, float | None] = {
                 n: PAPER_FRACTION["gnn"].get(n) if policy == "gnn" else None for n in sizes
             }
-            lines.append(TableRow(
-                f"Absolute accuracy ({policy} vs. N)", "absolute", policy, None,
-                {n: e.absolute_mean for n, e in entries.items()},
-                {n: e.absolute_std for n, e in entries.items()}, paper))
+            lines.append(
+                TableRow(
+                    f"Absolute accuracy ({policy} vs. N)",
+                    "absolute",
+                    policy,
+                    None,
+                    {n: e.absolute_mean for n, e in entries.items()},
+                    {n: e.absolute_std for n, e in entries.items()},
+                    paper,
+                )
+            )
         for other in sorted({c.other for c in comp}, key=_policy_key):
             entries_c = {c.team_size: c for c in comp if c.other == other and c.team_size in sizes}
             if not entries_c:
@@ -218,9 +276,17 @@ def accuracy_tables(rows: Sequence[dict[str, Any]], reference: str = "gnn") -> l
                 n: (PAPER_COMPARATIVE.get(other, {}).get(n) if reference == "gnn" else None)
                 for n in sizes
             }
-            lines.append(TableRow(
-                f"Comparative accuracy ({reference} vs. {other})", "comparative", reference,
-                other, {n: c.ratio for n, c in entries_c.items()}, {}, paper_c))
+            lines.append(
+                TableRow(
+                    f"Comparative accuracy ({reference} vs. {other})",
+                    "comparative",
+                    reference,
+                    other,
+                    {n: c.ratio for n, c in entries_c.items()},
+                    {},
+                    paper_c,
+                )
+            )
         tables.append(Table(title, scale, sizes, tuple(lines)))
     return tables
 
@@ -232,10 +298,17 @@ def fraction_table(rows: Sequence[dict[str, Any]]) -> Table:
     lines = []
     for policy in sorted({a.policy for a in acc}, key=_policy_key):
         entries = {a.team_size: a for a in acc if a.policy == policy}
-        lines.append(TableRow(
-            policy, "fraction", policy, None, {n: e.fraction_mean for n, e in entries.items()},
-            {n: e.fraction_std for n, e in entries.items()},
-            {n: PAPER_FRACTION.get(policy, {}).get(n) for n in sizes}))
+        lines.append(
+            TableRow(
+                policy,
+                "fraction",
+                policy,
+                None,
+                {n: e.fraction_mean for n, e in entries.items()},
+                {n: e.fraction_std for n, e in entries.items()},
+                {n: PAPER_FRACTION.get(policy, {}).get(n) for n in sizes},
+            )
+        )
     return Table("Fraction of intruders caught", "all", sizes, tuple(lines))
 
 
@@ -250,8 +323,12 @@ def _fmt(value: float | None, digits: int = 2) -> str:
 def table_markdown(table: Table, with_std: bool = True, with_paper: bool = True) -> str:
     """A table as GitHub Markdown: ``ours ± std (paper)`` in every cell."""
     head = ["Team size", *map(str, table.sizes)]
-    lines = [f"**{table.title}**" + (" — ours ± std over trials (paper)" if with_paper else ""),
-             "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    lines = [
+        f"**{table.title}**" + (" — ours ± std over trials (paper)" if with_paper else ""),
+        "",
+        "| " + " | ".join(head) + " |",
+        "|" + "---|" * len(head),
+    ]
     for row in table.rows:
         cells = [row.label]
         for n in table.sizes:
@@ -285,12 +362,19 @@ def tables_csv(rows: Sequence[dict[str, Any]], reference: str = "gnn") -> str:
             for n in table.sizes:
                 if n not in row.values:
                     continue
-                writer.writerow({
-                    "table": table.title, "scale": scale_of(n) if table.scale == "all"
-                    else table.scale, "metric": row.metric, "policy": row.policy,
-                    "other": row.other or "", "team_size": n, "value": _csv_num(row.values[n]),
-                    "std": _csv_num(row.stds.get(n)), "paper": _csv_num(row.paper.get(n)),
-                })
+                writer.writerow(
+                    {
+                        "table": table.title,
+                        "scale": scale_of(n) if table.scale == "all" else table.scale,
+                        "metric": row.metric,
+                        "policy": row.policy,
+                        "other": row.other or "",
+                        "team_size": n,
+                        "value": _csv_num(row.values[n]),
+                        "std": _csv_num(row.stds.get(n)),
+                        "paper": _csv_num(row.paper.get(n)),
+                    }
+                )
     return buffer.getvalue()
 
 
@@ -300,8 +384,9 @@ def _csv_num(value: float | None) -> str:
     return repr(float(value)) if math.isfinite(value) else str(value)
 
 
-def write_tables(rows: Sequence[dict[str, Any]], out: str | os.PathLike,
-                 reference: str = "gnn") -> tuple[Path, Path]:
+def write_tables(
+    rows: Sequence[dict[str, Any]], out: str | os.PathLike, reference: str = "gnn"
+) -> tuple[Path, Path]:
     """Write ``tables.md`` and ``tables.csv`` into ``out`` (atomically); returns both paths."""
     out = Path(out)
     md, cs = out / "tables.md", out / "tables.csv"

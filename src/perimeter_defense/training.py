@@ -40,8 +40,15 @@ from .models import MODEL_KINDS, DecisionNetwork, ModelConfig, build_model
 from .perception import PerceptionConfig
 
 CHECKPOINT_FORMAT = "perimeter-defense-checkpoint/1"
-METRIC_FIELDS = ("epoch", "lr", "train_loss", "train_accuracy", "val_loss", "val_accuracy",
-                 "seconds")
+METRIC_FIELDS = (
+    "epoch",
+    "lr",
+    "train_loss",
+    "train_accuracy",
+    "val_loss",
+    "val_accuracy",
+    "seconds",
+)
 #: Files of a run folder, each written atomically.
 RUN_FILES = ("config.json", "best.pt", "last.pt", "metrics.csv")
 
@@ -81,7 +88,8 @@ class TrainConfig:
         for name in ("epochs", "batch_size"):
             if getattr(self, name) < 1:
                 raise PerimeterDefenseError(
-                    f"{name} must be at least 1; got {getattr(self, name)!r}")
+                    f"{name} must be at least 1; got {getattr(self, name)!r}"
+                )
         if self.hops < 0:
             raise PerimeterDefenseError(f"hops must be non-negative; got {self.hops!r}")
         if not 0 < self.lr_min <= self.lr:
@@ -106,8 +114,9 @@ class Tensors:
         return int(self.x.shape[0])
 
 
-def load_tensors(folder: str | os.PathLike, split: str, features: FeatureConfig,
-                 limit: int | None = None) -> list[Tensors]:
+def load_tensors(
+    folder: str | os.PathLike, split: str, features: FeatureConfig, limit: int | None = None
+) -> list[Tensors]:
     """Learning inputs of one split of a dataset (every shard, all parts), one group per team
     size so that no batch is padded.
 
@@ -120,16 +129,19 @@ def load_tensors(folder: str | os.PathLike, split: str, features: FeatureConfig,
         raise PerimeterDefenseError(f"dataset {str(folder)!r} has no shards")
     groups: dict[int, list[tuple]] = {}
     for s in shards:
-        x = assemble_inputs(s["intruders"], s["candidate_mask"], s["neighbours"],
-                            s["neighbour_mask"], features)
+        x = assemble_inputs(
+            s["intruders"], s["candidate_mask"], s["neighbours"], s["neighbour_mask"], features
+        )
         sh = shift_from_neighbours(s["neighbour_index"].astype(np.int64), s["neighbour_mask"])
         groups.setdefault(s["alive"].shape[1], []).append(
-            (x, sh, s["candidate_mask"], s["label"].astype(np.int64)))
+            (x, sh, s["candidate_mask"], s["label"].astype(np.int64))
+        )
     out = []
     total = sum(sum(len(g[0]) for g in parts) for parts in groups.values())
     for n in sorted(groups):
-        t = Tensors(*(torch.from_numpy(np.concatenate([g[i] for g in groups[n]]))
-                      for i in range(4)))
+        t = Tensors(
+            *(torch.from_numpy(np.concatenate([g[i] for g in groups[n]])) for i in range(4))
+        )
         if limit is not None and total:
             k = int(round(limit * len(t) / total))
             t = Tensors(t.x[:k], t.shift[:k], t.mask[:k], t.label[:k])
@@ -137,18 +149,26 @@ def load_tensors(folder: str | os.PathLike, split: str, features: FeatureConfig,
     return out
 
 
-def _batches(groups: list[Tensors], batch_size: int,
-             generator: torch.Generator | None) -> list[Tensors]:
+def _batches(
+    groups: list[Tensors], batch_size: int, generator: torch.Generator | None
+) -> list[Tensors]:
     """Batches of ``batch_size`` states, each of one team size; shuffled given a generator."""
     pieces = []
     for gi, g in enumerate(groups):
-        order = (torch.randperm(len(g), generator=generator) if generator is not None
-                 else torch.arange(len(g)))
-        pieces += [(gi, order[i:i + batch_size]) for i in range(0, len(g), batch_size)]
+        order = (
+            torch.randperm(len(g), generator=generator)
+            if generator is not None
+            else torch.arange(len(g))
+        )
+        pieces += [(gi, order[i : i + batch_size]) for i in range(0, len(g), batch_size)]
     if generator is not None:
         pieces = [pieces[i] for i in torch.randperm(len(pieces), generator=generator).tolist()]
-    return [Tensors(groups[gi].x[idx], groups[gi].shift[idx], groups[gi].mask[idx],
-                    groups[gi].label[idx]) for gi, idx in pieces]
+    return [
+        Tensors(
+            groups[gi].x[idx], groups[gi].shift[idx], groups[gi].mask[idx], groups[gi].label[idx]
+        )
+        for gi, idx in pieces
+    ]
 
 
 def _dataset_perception(folder: str | os.PathLike) -> tuple[PerceptionConfig, list[int]]:
@@ -163,18 +183,24 @@ def _dataset_perception(folder: str | os.PathLike) -> tuple[PerceptionConfig, li
             raise PerimeterDefenseError(
                 f"parts of {str(folder)!r} disagree on the perception settings {keys}"
             )
-    return (PerceptionConfig(n_intruder_features=first["n_intruder_features"],
-                             n_defender_features=first["n_defender_features"],
-                             communication_range=first["communication_range"]),
-            sorted({c["team_size"] for c in configs}))
+    return (
+        PerceptionConfig(
+            n_intruder_features=first["n_intruder_features"],
+            n_defender_features=first["n_defender_features"],
+            communication_range=first["communication_range"],
+        ),
+        sorted({c["team_size"] for c in configs}),
+    )
 
 
 def _perception_dict(p: PerceptionConfig) -> dict:
-    return {"n_intruder_features": p.n_intruder_features,
-            "n_defender_features": p.n_defender_features,
-            "communication_range": p.communication_range,
-            "field_of_view": p.field_of_view,
-            "sensing_range": p.sensing_range}
+    return {
+        "n_intruder_features": p.n_intruder_features,
+        "n_defender_features": p.n_defender_features,
+        "communication_range": p.communication_range,
+        "field_of_view": p.field_of_view,
+        "sensing_range": p.sensing_range,
+    }
 
 
 def _loss_and_hits(model: DecisionNetwork, batch: Tensors) -> tuple[torch.Tensor, int, int]:
@@ -189,8 +215,9 @@ def _loss_and_hits(model: DecisionNetwork, batch: Tensors) -> tuple[torch.Tensor
     return loss, hits, int(keep.sum())
 
 
-def evaluate_accuracy(model: DecisionNetwork, data: list[Tensors], batch_size: int = 512
-                      ) -> tuple[float, float]:
+def evaluate_accuracy(
+    model: DecisionNetwork, data: list[Tensors], batch_size: int = 512
+) -> tuple[float, float]:
     """``(mean loss, accuracy)`` over the labelled defenders of ``data``."""
     model.eval()
     total_loss, hits, count = 0.0, 0, 0
@@ -253,8 +280,9 @@ def _config_for(data: str | os.PathLike, config: TrainConfig):
     features = FeatureConfig(payoff_feature=config.payoff_feature)
     model_config = ModelConfig(
         kind=config.model,
-        input_dim=input_dim(perception.n_intruder_features, perception.n_defender_features,
-                            features),
+        input_dim=input_dim(
+            perception.n_intruder_features, perception.n_defender_features, features
+        ),
         n_candidates=perception.n_intruder_features,
         hops=config.hops,
     )
@@ -282,10 +310,12 @@ def train(
     manifest_sha = sha256_file(Path(data) / "manifest.json")
     torch.manual_seed(config.seed)
     model = build_model(model_config)
-    optimizer = torch.optim.Adam(model.parameters(), lr=config.lr,
-                                 betas=(config.beta1, config.beta2))
-    scheduler = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=config.epochs,
-                                                           eta_min=config.lr_min)
+    optimizer = torch.optim.Adam(
+        model.parameters(), lr=config.lr, betas=(config.beta1, config.beta2)
+    )
+    scheduler = torch.optim.lr_scheduler.CosineAnnealingLR(
+        optimizer, T_max=config.epochs, eta_min=config.lr_min
+    )
     metrics: list[dict] = []
     start_epoch, best = 0, -1.0
     rng_state = None
@@ -351,19 +381,36 @@ def train(
             count += c
         scheduler.step()
         val_loss, val_acc = evaluate_accuracy(model, val_data)
-        row = {"epoch": epoch + 1, "lr": lr, "train_loss": total_loss / max(count, 1),
-               "train_accuracy": hits / max(count, 1), "val_loss": val_loss,
-               "val_accuracy": val_acc, "seconds": time.time() - t0}
+        row = {
+            "epoch": epoch + 1,
+            "lr": lr,
+            "train_loss": total_loss / max(count, 1),
+            "train_accuracy": hits / max(count, 1),
+            "val_loss": val_loss,
+            "val_accuracy": val_acc,
+            "seconds": time.time() - t0,
+        }
         metrics.append(row)
         state = {k: v.detach().clone() for k, v in model.state_dict().items()}
         if val_acc > best:
             best = val_acc
-            _save(out / "best.pt", {**meta, "state_dict": state, "epoch": epoch + 1,
-                                    "val_accuracy": val_acc})
-        _save(out / "last.pt", {**meta, "state_dict": state, "optimizer": optimizer.state_dict(),
-                                "scheduler": scheduler.state_dict(), "epoch": epoch + 1,
-                                "best_val_accuracy": best, "metrics": metrics,
-                                "rng_state": torch.get_rng_state()})
+            _save(
+                out / "best.pt",
+                {**meta, "state_dict": state, "epoch": epoch + 1, "val_accuracy": val_acc},
+            )
+        _save(
+            out / "last.pt",
+            {
+                **meta,
+                "state_dict": state,
+                "optimizer": optimizer.state_dict(),
+                "scheduler": scheduler.state_dict(),
+                "epoch": epoch + 1,
+                "best_val_accuracy": best,
+                "metrics": metrics,
+                "rng_state": torch.get_rng_state(),
+            },
+        )
         _write_metrics(out / "metrics.csv", metrics)
         if writer is not None:
             for key in ("train_loss", "train_accuracy", "val_loss", "val_accuracy", "lr"):
@@ -375,10 +422,16 @@ def train(
         bar.close()
     if writer is not None:
         writer.close()
-    return {"run": str(out), "best": str(out / "best.pt"), "last": str(out / "last.pt"),
-            "best_val_accuracy": best, "epochs": len(metrics),
-            "train_samples": n_train, "val_samples": n_val,
-            "metrics": metrics}
+    return {
+        "run": str(out),
+        "best": str(out / "best.pt"),
+        "last": str(out / "last.pt"),
+        "best_val_accuracy": best,
+        "epochs": len(metrics),
+        "train_samples": n_train,
+        "val_samples": n_val,
+        "metrics": metrics,
+    }
 
 
 def _write_metrics(path: Path, metrics: list[dict]) -> None:
@@ -402,9 +455,20 @@ def export_checkpoint(source: str | os.PathLike, target: str | os.PathLike) -> N
     """Write the weights and configuration of ``source`` alone (no optimizer state) to
     ``target``: the small file a package ships."""
     _, data = load_checkpoint(source)
-    keep = {k: data[k] for k in ("format", "model_config", "feature_config", "perception",
-                                 "train_config", "team_sizes", "train_samples", "epoch")
-            if k in data}
+    keep = {
+        k: data[k]
+        for k in (
+            "format",
+            "model_config",
+            "feature_config",
+            "perception",
+            "train_config",
+            "team_sizes",
+            "train_samples",
+            "epoch",
+        )
+        if k in data
+    }
     keep["state_dict"] = data["state_dict"]
     keep["val_accuracy"] = data.get("val_accuracy", data.get("best_val_accuracy"))
     keep["data_sha256"] = data.get("data_sha256")
