@@ -14,7 +14,14 @@ def _random_case(rng: np.random.Generator, ties: bool):
     priority = rng.integers(0, 3, (b, n, f)).astype(float) if ties else rng.random((b, n, f))
     adjacency = rng.random((b, n, n)) < 0.4
     adjacency |= np.swapaxes(adjacency, 1, 2)
-    return candidates, allowed, priority, adjacency, int(rng.integers(0, 5))
+    return (
+        candidates,
+        allowed,
+        priority,
+        adjacency,
+        int(rng.integers(0, 5)),
+        int(rng.integers(1, 4)),
+    )
 
 
 @pytest.mark.parametrize("ties", [False, True])
@@ -51,6 +58,31 @@ def test_a_defender_with_nothing_left_keeps_its_first_choice_and_empty_ones_hold
     linked = np.ones((1, 3, 3), dtype=bool)
     np.testing.assert_array_equal(
         resolve_conflicts(candidates, allowed, priority, linked, 2), [[0, 0, -1]]
+    )
+
+
+def test_the_defender_with_fewer_alternatives_keeps_a_shared_target():
+    # defender 0 wants intruder 0 more, but defender 1 has no other candidate
+    candidates = np.array([[[0, 1], [0, -1]]])
+    allowed = candidates >= 0
+    priority = np.array([[[0.9, 0.1], [0.5, 0.0]]])
+    linked = np.array([[[0, 1], [1, 0]]], dtype=bool)
+    np.testing.assert_array_equal(
+        resolve_conflicts(candidates, allowed, priority, linked, 2), [[1, 0]]
+    )
+
+
+def test_announcements_travel_reach_hops_per_round():
+    # a chain 0 - 1 - 2; the two ends want intruder 0, the middle wants intruder 1
+    candidates = np.array([[[0, 2], [1, -1], [0, 3]]])
+    allowed = candidates >= 0
+    priority = np.array([[[0.9, 0.1], [1.0, 0.0], [0.8, 0.2]]])
+    chain = np.array([[[0, 1, 0], [1, 0, 1], [0, 1, 0]]], dtype=bool)
+    np.testing.assert_array_equal(
+        resolve_conflicts(candidates, allowed, priority, chain, 3, reach=1), [[0, 0, 0]]
+    )
+    np.testing.assert_array_equal(
+        resolve_conflicts(candidates, allowed, priority, chain, 3, reach=2), [[0, 0, 1]]
     )
 
 

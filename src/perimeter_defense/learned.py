@@ -51,9 +51,11 @@ class LearnedPolicy(Policy):
         checkpoint: checkpoint file; default the shipped one of this kind.
         catchable: ``prefer`` (default), ``only`` or ``any``; see :data:`CATCHABLE_MODES`.
         commit: keep a winning pursuit (default ``True``).
-        negotiation_rounds: message exchanges with communication neighbours that settle
-            shared targets (:mod:`~perimeter_defense.negotiation`); default ``K`` for ``gnn``
-            (as far as its graph filters reach) and ``0`` for ``mlp``, which does not communicate.
+        negotiation_rounds: rounds of announcements with which neighbours settle shared
+            targets (:mod:`~perimeter_defense.negotiation`); default ``2 K`` for ``gnn`` and
+            ``0`` for ``mlp``, which does not communicate.
+        negotiation_reach: hops an announcement travels per round; default ``K``, as far as
+            the graph filters see.
         threads: torch threads for the whole process (default 1; ``None`` leaves them).
     """
 
@@ -65,6 +67,7 @@ class LearnedPolicy(Policy):
         catchable: str = "prefer",
         commit: bool = True,
         negotiation_rounds: int | None = None,
+        negotiation_reach: int | None = None,
         threads: int | None = 1,
     ) -> None:
         if threads is not None:
@@ -93,12 +96,16 @@ class LearnedPolicy(Policy):
         self.features = FeatureConfig(**meta["feature_config"])
         self.sensing = meta["perception"]
         self.name = self.kind
+        hops = max(self.model.config.hops, 1)
         if negotiation_rounds is None:
-            negotiation_rounds = self.model.config.hops if self.kind == "gnn" else 0
+            negotiation_rounds = 2 * hops if self.kind == "gnn" else 0
         if negotiation_rounds < 0:
             raise PerimeterDefenseError(
                 f"negotiation_rounds must be >= 0; got {negotiation_rounds}"
             )
+        if negotiation_reach is not None and negotiation_reach < 1:
+            raise PerimeterDefenseError(f"negotiation_reach must be >= 1; got {negotiation_reach}")
+        self.negotiation_reach = negotiation_reach or hops
         self.negotiation_rounds = negotiation_rounds
 
     def _perception(self, game: Game) -> PerceptionConfig:
@@ -127,7 +134,12 @@ class LearnedPolicy(Policy):
         if self.commit:
             priority = priority + self._winning_pursuits(obs, slot_p)
         slot = resolve_conflicts(
-            obs.candidates, allowed, priority, obs.adjacency, self.negotiation_rounds
+            obs.candidates,
+            allowed,
+            priority,
+            obs.adjacency,
+            self.negotiation_rounds,
+            self.negotiation_reach,
         )
         targets = np.take_along_axis(obs.candidates, np.maximum(slot, 0)[..., None], -1)[..., 0]
         targets = np.where((slot >= 0) & game.defender_alive, targets, -1).astype(np.int64)

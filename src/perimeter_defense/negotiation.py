@@ -2,19 +2,21 @@
 
 A network that scores each defender's candidates separately lets two neighbours pick the same
 intruder, and the second pursuit is wasted: at ``N = 10`` the shipped network's first choices
-cover only about two thirds as many distinct intruders as it has winning pursuits. The expert
-avoids that by matching centrally; a decentralised team can avoid most of it by talking.
+cover about 70 % as many distinct intruders as it has winning pursuits. The expert avoids that
+by matching centrally; a decentralised team can avoid most of it by talking.
 
-Each round is one message exchange over the communication graph ``G`` (GAME.md section 5):
-every defender announces its current choice and how strongly it wants it (its priority, e.g.
-the network's probability for that candidate); a defender that hears a neighbour claim the same
-intruder more strongly (ties: the lower index wins) gives that candidate up and moves to its
-next best. After ``rounds`` exchanges each defender takes its best remaining candidate. Only
-neighbours within ``r_c`` talk, so conflicts between defenders further apart may remain: that
-is the price of being decentralised, and it shrinks as the rounds spread claims over more hops.
+Each round, every defender announces its current choice; the announcement travels ``reach``
+hops over the communication graph ``G`` (GAME.md section 5), so a round costs ``reach`` message
+exchanges. A defender that hears another claim the same intruder more strongly gives that
+candidate up and moves to its next best. The stronger claim is the one of the defender with
+fewer allowed candidates (it has fewer alternatives, as in a most-constrained-first matching),
+then the higher priority (e.g. the network's probability for that candidate), then the lower
+index. After ``rounds`` rounds each defender takes its best remaining candidate. Defenders
+more than ``reach`` hops apart never hear each other, so some conflicts may remain: that is the
+price of being decentralised.
 
 :func:`resolve_conflicts` is the batched implementation; :func:`resolve_conflicts_reference`
-is the same protocol written as plain loops, for tests.
+is the same protocol written as plain loops (and a breadth-first search for the hops), for tests.
 """
 
 from __future__ import annotations
@@ -30,21 +32,33 @@ def _best(priority: np.ndarray, open_slots: np.ndarray) -> tuple[np.ndarray, np.
     return masked.argmax(-1), np.asarray(open_slots.any(-1))
 
 
+def within_hops(adjacency: np.ndarray, hops: int) -> np.ndarray:
+    """``(B, N, N)`` bool: the two defenders are at most ``hops`` hops apart on the graph."""
+    n = adjacency.shape[-1]
+    step = adjacency.astype(np.float32)
+    reach = np.broadcast_to(np.eye(n, dtype=np.float32), step.shape).copy()
+    for _ in range(hops):
+        reach = np.minimum(reach + reach @ step, 1.0)  # clipped: counts never overflow
+    return reach > 0
+
+
 def resolve_conflicts(
     candidates: np.ndarray,
     allowed: np.ndarray,
     priority: np.ndarray,
     adjacency: np.ndarray,
     rounds: int,
+    reach: int = 1,
 ) -> np.ndarray:
-    """Chosen candidate slot of every defender after ``rounds`` exchanges with its neighbours.
+    """Chosen candidate slot of every defender after ``rounds`` rounds of announcements.
 
     Args:
         candidates: intruder index of each candidate slot, ``-1`` padded.
         allowed: slots a defender may choose.
         priority: how much a defender wants each slot; higher wins a conflict.
         adjacency: communication graph, symmetric, no self loops needed.
-        rounds: message exchanges (``0``: every defender takes its own best).
+        rounds: rounds of announcements (``0``: every defender takes its own best).
+        reach: hops an announcement travels in one round.
 
     Returns:
         slot per defender, ``-1`` when it has no allowed slot. A defender that gave up every
@@ -56,11 +70,16 @@ def resolve_conflicts(
     """
     if rounds < 0:
         raise PerimeterDefenseError(f"negotiation rounds must be >= 0; got {rounds}")
+    if reach < 1:
+        raise PerimeterDefenseError(f"negotiation reach must be >= 1 hop; got {reach}")
     b, n, _ = candidates.shape
     allowed = allowed & (candidates >= 0)
     first, has = _best(priority, allowed)
+    options = allowed.sum(-1)
+    fewer = options[:, None, :] < options[:, :, None]  # fewer[b, i, k]: k has fewer than i
+    same_options = options[:, None, :] == options[:, :, None]
     open_slots = allowed.copy()
-    linked = adjacency.astype(bool) & ~np.eye(n, dtype=bool)[None]
+    linked = within_hops(adjacency, reach) & ~np.eye(n, dtype=bool)[None]
     earlier = np.tri(n, k=-1, dtype=bool)[None]  # earlier[0, i, k]: k < i
     rows = np.arange(b)[:, None], np.arange(n)[None, :]
     for _ in range(rounds):
@@ -68,9 +87,9 @@ def resolve_conflicts(
         claim = np.where(active, candidates[rows[0], rows[1], slot], -1)
         strength = np.where(active, priority[rows[0], rows[1], slot], -np.inf)
         rival = linked & (claim[:, :, None] == claim[:, None, :]) & (claim[:, :, None] >= 0)
-        stronger = (strength[:, None, :] > strength[:, :, None]) | (
-            (strength[:, None, :] == strength[:, :, None]) & earlier
-        )
+        higher = strength[:, None, :] > strength[:, :, None]
+        tie = (strength[:, None, :] == strength[:, :, None]) & earlier
+        stronger = fewer | (same_options & (higher | tie))
         loses = (rival & stronger).any(-1)
         if not loses.any():
             break
@@ -87,6 +106,7 @@ def resolve_conflicts_reference(
     priority: np.ndarray,
     adjacency: np.ndarray,
     rounds: int,
+    reach: int = 1,
 ) -> np.ndarray:
     """:func:`resolve_conflicts` as loops over games, defenders and neighbours."""
     b, n, f = candidates.shape
@@ -102,6 +122,8 @@ def resolve_conflicts_reference(
             return max(slots, key=lambda s: (priority[g, i, s], -s)) if slots else -1
 
         first = [best(i, ok[i]) for i in range(n)]
+        options = [sum(row) for row in ok]
+        hops = [_hop_distances(adjacency[g], i) for i in range(n)]
         open_slots = [list(row) for row in ok]
         for _ in range(rounds):
             choice = [best(i, open_slots[i]) for i in range(n)]
@@ -111,12 +133,16 @@ def resolve_conflicts_reference(
                     continue
                 mine, want = candidates[g, i, choice[i]], priority[g, i, choice[i]]
                 for k in range(n):
-                    if k == i or not adjacency[g, i, k] or choice[k] < 0:
+                    if k == i or hops[i][k] > reach or choice[k] < 0:
                         continue
                     if candidates[g, k, choice[k]] != mine:
                         continue
                     theirs = priority[g, k, choice[k]]
-                    if theirs > want or (theirs == want and k < i):
+                    if options[k] != options[i]:
+                        stronger = options[k] < options[i]
+                    else:
+                        stronger = theirs > want or (theirs == want and k < i)
+                    if stronger:
                         losers.append(i)
                         break
             for i in losers:
@@ -125,3 +151,20 @@ def resolve_conflicts_reference(
             s = best(i, open_slots[i])
             out[g, i] = s if s >= 0 else first[i]
     return out
+
+
+def _hop_distances(adjacency: np.ndarray, source: int) -> list[float]:
+    """Hops from ``source`` to every defender (``inf`` when unreachable), breadth first."""
+    n = adjacency.shape[0]
+    dist = [float("inf")] * n
+    dist[source] = 0
+    frontier = [source]
+    while frontier:
+        nxt = []
+        for i in frontier:
+            for k in range(n):
+                if adjacency[i, k] and dist[k] == float("inf"):
+                    dist[k] = dist[i] + 1
+                    nxt.append(k)
+        frontier = nxt
+    return dist
