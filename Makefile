@@ -37,8 +37,8 @@ demo: install
 	$(BIN)/perimeter-defense demo --out $(DEMO_OUT)
 
 lint: install-dev
-	$(BIN)/ruff check src tests
-	$(BIN)/ruff format --check src tests
+	$(BIN)/ruff check src tests scripts
+	$(BIN)/ruff format --check src tests scripts
 	$(BIN)/mypy src
 
 test: lint

@@ -209,3 +209,27 @@ def test_catchable_only_never_chases_a_lost_pair():
     assert (p[b, i, targets[b, i]] < 0).all()
     with pytest.raises(PerimeterDefenseError):
         make_policy("gnn", catchable="sometimes")
+
+
+def test_gnn_neighbours_negotiate_and_mlp_does_not():
+    gnn, mlp = GNNPolicy(), MLPPolicy()
+    hops = gnn.model.config.hops
+    assert (gnn.negotiation_rounds, gnn.negotiation_reach) == (2 * hops, hops)
+    assert mlp.negotiation_rounds == 0
+    # negotiation only ever removes shared winning pursuits between defenders that talk
+    game = Game(sample_scenario(30, seed=5, games=2))
+    alone = GNNPolicy(negotiation_rounds=0)
+    alone.reset(game, np.random.default_rng(0))
+    gnn.reset(game, np.random.default_rng(0))
+    p = game.payoffs()
+
+    def distinct_wins(targets):
+        return sum(
+            len({t for i, t in enumerate(targets[b]) if t >= 0 and p[b, i, t] < 0})
+            for b in range(2)
+        )
+
+    assert distinct_wins(gnn.act(game)) >= distinct_wins(alone.act(game))
+    for bad in ({"negotiation_rounds": -1}, {"negotiation_reach": 0}):
+        with pytest.raises(PerimeterDefenseError, match="negotiation"):
+            GNNPolicy(**bad)

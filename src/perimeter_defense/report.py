@@ -81,7 +81,7 @@ class ReproduceConfig:
     """States generated for each study dataset (split 60/20/20 by the generator)."""
     study_epochs: int = 20
     """Training epochs of each study network."""
-    full_samples: int = 20000
+    full_samples: int = 100_000
     """full: states generated for the main gnn and mlp networks."""
     full_epochs: int = 20
     """full: training epochs of the main networks."""
