@@ -474,7 +474,8 @@ def check_claims(
             Claim(
                 text,
                 "holds" if ok else "does not hold",
-                f"gnn / expert captures by N: {_fmt_map(r)} (paper 0.80-0.95)",
+                f"gnn / expert captures by N: {_fmt_map(r)} (holds if >= 0.80 at every N <= 10; "
+                "paper 0.80-0.95)",
             )
         )
     # 2. gnn beats greedy, random and mlp at every N
