@@ -9,7 +9,8 @@ intruders (trial ``t`` plays ``sample_scenario(N, seed=t)``), as ``evaluate`` do
 - positions only: without each candidate's payoff among the inputs;
 - DAgger: one aggregation round of states visited by the shipped recipe's own games;
 - no negotiation: the shipped network, every defender taking its own best candidate;
-- mlp: the same network without graph filters (and so without negotiation).
+- mlp: the same network without graph filters (and so without negotiation);
+- mlp with negotiation: the mlp network with the gnn's negotiation (2 K rounds of K hops).
 
 Usage: ``python scripts/ablations.py --out ablations [--trials 20] [--sizes 10,40]``. Writes
 ``ablations.md`` and ``ablations.json`` into the output folder.
@@ -27,7 +28,7 @@ import numpy as np
 from perimeter_defense.cli import main as cli
 from perimeter_defense.evaluation import Cell, play_cell
 from perimeter_defense.game import play
-from perimeter_defense.learned import GNNPolicy
+from perimeter_defense.learned import GNNPolicy, MLPPolicy
 from perimeter_defense.scenarios import sample_scenario
 
 SAMPLES = 100_000
@@ -69,7 +70,8 @@ def closed_loop(policy: str, checkpoint: Path, sizes, trials: int, **options) ->
         caught = []
         for t in range(trials):
             if options:  # a policy option the evaluation cells do not carry
-                result = play(sample_scenario(n, seed=t), GNNPolicy(checkpoint, **options), seed=t)
+                kind = GNNPolicy if policy == "gnn" else MLPPolicy
+                result = play(sample_scenario(n, seed=t), kind(checkpoint, **options), seed=t)
             else:
                 result = play_cell(Cell(policy, n, seed=t, trial=t, checkpoint=str(checkpoint)))
             caught.append(int(result.captures[0]) / n)
@@ -106,7 +108,10 @@ def main() -> None:
     dagger = dataset(work, 10, dagger_from=shipped)
     variants.append(("DAgger, one round", "gnn", network(work, "dagger", dagger), {}))
     variants.append(("no negotiation", "gnn", shipped, {"negotiation_rounds": 0}))
-    variants.append(("mlp", "mlp", network(work, "mlp", data10, "--model", "mlp"), {}))
+    mlp = network(work, "mlp", data10, "--model", "mlp")
+    variants.append(("mlp", "mlp", mlp, {}))
+    negotiation = {"negotiation_rounds": 6, "negotiation_reach": 3}
+    variants.append(("mlp with negotiation", "mlp", mlp, negotiation))
 
     rows = []
     import torch
