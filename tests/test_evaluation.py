@@ -90,6 +90,26 @@ def test_evaluate_writes_tidy_results_and_the_resolved_configuration(tmp_path):
     assert _comparable(serial.rows) == _comparable(result.rows)
 
 
+def test_a_changed_checkpoint_replays_its_games(tmp_path):
+    import shutil
+
+    from perimeter_defense.learned import default_checkpoint
+
+    model = tmp_path / "gnn.pt"
+    shutil.copy(default_checkpoint("gnn"), model)
+    config = ev.EvaluationConfig(
+        policies=("gnn", "greedy"), sizes=(3,), trials=2, checkpoints={"gnn": str(model)}
+    )
+    out = tmp_path / "run"
+    assert ev.evaluate(config, out, workers=1, progress=False).computed == 4
+    assert ev.evaluate(config, out, workers=1, progress=False).computed == 0
+    with open(model, "ab") as f:  # other bytes, same path; torch still loads the archive
+        f.write(b"\0")
+    again = ev.evaluate(config, out, workers=1, progress=False)
+    assert again.computed == 2  # the gnn games only; greedy's rows are reused
+    assert {r["policy"] for r in again.rows} == {"gnn", "greedy"}
+
+
 def test_finished_cells_are_never_recomputed(tmp_path, monkeypatch):
     first = ev.evaluate(SMALL, tmp_path, workers=1, progress=False)
     calls = []

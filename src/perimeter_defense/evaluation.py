@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import functools
 import io
 import json
 import math
@@ -111,8 +112,16 @@ class Cell:
 
     @property
     def key(self) -> str:
-        """Stable identity of the cell: its fields as canonical JSON."""
-        return json.dumps(asdict(self), sort_keys=True)
+        """Stable identity of the cell: its fields as canonical JSON.
+
+        A learned policy's key also holds the SHA-256 of the checkpoint it plays, so a logged
+        game is not reused once the file behind ``checkpoint`` (or the shipped default) changes.
+        """
+        data = asdict(self)
+        model = _checkpoint_fingerprint(self.policy, self.checkpoint)
+        if model is not None:
+            data["model_sha256"] = model
+        return json.dumps(data, sort_keys=True)
 
     @property
     def cost(self) -> float:
@@ -200,6 +209,32 @@ class EvaluationConfig:
         data["sizes"] = list(self.sizes)
         data["replan_every"] = {p: self.replan_for(p) for p in self.policies}
         return data
+
+
+#: Policies that play a checkpoint file.
+LEARNED_POLICIES = ("gnn", "mlp")
+
+
+def _checkpoint_fingerprint(policy: str, checkpoint: str | None) -> str | None:
+    """SHA-256 of the checkpoint a learned policy plays; ``None`` for other policies or a
+    missing file (which :func:`check_policies` reports before any game)."""
+    if policy not in LEARNED_POLICIES:
+        return None
+    path = Path(checkpoint) if checkpoint else Path(__file__).parent / "pretrained" / f"{policy}.pt"
+    try:
+        stat = path.stat()
+    except OSError:
+        return None
+    return _file_sha256(str(path.resolve()), stat.st_mtime_ns, stat.st_size)
+
+
+@functools.lru_cache(maxsize=64)
+def _file_sha256(path: str, mtime_ns: int, size: int) -> str:
+    """Hash of a file, cached per (path, modification time, size): keys are asked for often."""
+    import hashlib
+
+    with open(path, "rb") as f:
+        return hashlib.sha256(f.read()).hexdigest()
 
 
 def make_cells(config: EvaluationConfig) -> list[Cell]:
