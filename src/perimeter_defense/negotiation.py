@@ -75,6 +75,8 @@ def resolve_conflicts(
     b, n, _ = candidates.shape
     allowed = allowed & (candidates >= 0)
     first, has = _best(priority, allowed)
+    if rounds == 0:  # nobody talks: skip building the graph
+        return np.where(has, first, -1)
     options = allowed.sum(-1)
     fewer = options[:, None, :] < options[:, :, None]  # fewer[b, i, k]: k has fewer than i
     same_options = options[:, None, :] == options[:, :, None]
