@@ -19,12 +19,10 @@ Parts (one per team size ``N``; a dataset may mix sizes):
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import io
 import json
 import os
-from collections.abc import Iterable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -44,7 +42,7 @@ from .features import (
 )
 from .game import Game, GameConfig
 from .geometry import payoff_matrix
-from .io import atomic_write_bytes, atomic_write_text
+from .io import atomic_write_bytes, atomic_write_text, remove_stale_temporaries, sha256_file
 from .perception import PerceptionConfig, observe, perceived
 from .scenarios import SCENARIOS, ScenarioConfig, sample_scenario
 
@@ -287,14 +285,6 @@ def _counts(status: np.ndarray, split: np.ndarray) -> dict[str, int]:
     }
 
 
-def sha256_file(path: str | os.PathLike) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
 def shard_bytes(job: tuple[DatagenConfig, int]) -> tuple[int, bytes, dict[str, int]]:
     """``(index, contents of the .npz file, counts)`` of shard ``index``; runs on any backend.
 
@@ -314,27 +304,6 @@ def shard_bytes(job: tuple[DatagenConfig, int]) -> tuple[int, bytes, dict[str, i
 
 def shard_name(part: str, index: int) -> str:
     return f"{part}-{index:05d}.npz"
-
-
-def remove_stale_temporaries(folder: str | os.PathLike, names: Iterable[str]) -> list[Path]:
-    """Delete what interrupted atomic writes of ``names`` left in ``folder``; returns the paths.
-
-    :func:`perimeter_defense.io.atomic_path` removes its temporary file ``.<name>.<random>.tmp``
-    on any exception, but a killed process cannot, so a rerun calls this before writing again.
-    Only the temporaries of the given file names go: another command's output is left alone.
-    """
-    folder = Path(folder)
-    if not folder.is_dir():
-        return []
-    names = set(names)
-    removed = []
-    for path in folder.iterdir():
-        n = path.name
-        if n.startswith(".") and n.endswith(".tmp") and n[1:-4].rpartition(".")[0] in names:
-            with contextlib.suppress(FileNotFoundError):
-                path.unlink()
-            removed.append(path)
-    return removed
 
 
 def read_manifest(folder: str | os.PathLike) -> dict:

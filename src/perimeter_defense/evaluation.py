@@ -29,7 +29,7 @@ from typing import Any
 
 from .backends import BACKENDS, check_backend, execute
 from .errors import PerimeterDefenseError
-from .io import atomic_write_text
+from .io import atomic_write_text, remove_stale_temporaries, sha256_file
 
 #: Team sizes of the paper's sweep (seed Tables 1-2).
 PAPER_SIZES = (2, 4, 6, 8, 10, 20, 40, 60, 80, 100)
@@ -231,10 +231,7 @@ def _checkpoint_fingerprint(policy: str, checkpoint: str | None) -> str | None:
 @functools.lru_cache(maxsize=64)
 def _file_sha256(path: str, mtime_ns: int, size: int) -> str:
     """Hash of a file, cached per (path, modification time, size): keys are asked for often."""
-    import hashlib
-
-    with open(path, "rb") as f:
-        return hashlib.sha256(f.read()).hexdigest()
+    return sha256_file(path)
 
 
 def make_cells(config: EvaluationConfig) -> list[Cell]:
@@ -511,8 +508,6 @@ def evaluate(
     cells = [cell for c in configs for cell in make_cells(c)]
     out_path = Path(out) if out is not None else None
     if out_path is not None:
-        from .datagen import remove_stale_temporaries
-
         remove_stale_temporaries(out_path, (CONFIG_JSON, RESULTS_CSV, RESULTS_JSON))
         write_config(configs, out_path, backend=backend, workers=workers, address=address)
     rows, computed = run_cells(

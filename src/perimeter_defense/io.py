@@ -7,9 +7,10 @@ which is atomic on POSIX file systems.
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import os
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 
@@ -47,3 +48,33 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
     """Write ``data`` to ``path`` atomically."""
     with atomic_path(path) as tmp:
         tmp.write_bytes(data)
+
+
+def remove_stale_temporaries(folder: str | os.PathLike, names: Iterable[str]) -> list[Path]:
+    """Delete what interrupted atomic writes of ``names`` left in ``folder``; returns the paths.
+
+    :func:`atomic_path` removes its temporary file ``.<name>.<random>.tmp``
+    on any exception, but a killed process cannot, so a rerun calls this before writing again.
+    Only the temporaries of the given file names go: another command's output is left alone.
+    """
+    folder = Path(folder)
+    if not folder.is_dir():
+        return []
+    names = set(names)
+    removed = []
+    for path in folder.iterdir():
+        n = path.name
+        if n.startswith(".") and n.endswith(".tmp") and n[1:-4].rpartition(".")[0] in names:
+            with contextlib.suppress(FileNotFoundError):
+                path.unlink()
+            removed.append(path)
+    return removed
+
+
+def sha256_file(path: str | os.PathLike) -> str:
+    """Hex SHA-256 of a file's bytes, read in 1 MiB chunks."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()

@@ -32,10 +32,10 @@ import numpy as np
 import torch
 from torch import nn
 
-from .datagen import load_split, read_manifest, remove_stale_temporaries, sha256_file
+from .datagen import load_split, read_manifest
 from .errors import PerimeterDefenseError
 from .features import FeatureConfig, assemble_inputs, input_dim, shift_from_neighbours
-from .io import atomic_path, atomic_write_text
+from .io import atomic_path, atomic_write_text, remove_stale_temporaries, sha256_file
 from .models import MODEL_KINDS, DecisionNetwork, ModelConfig, build_model
 from .perception import PerceptionConfig
 
