@@ -30,6 +30,7 @@ from perimeter_defense.evaluation import Cell, play_cell
 from perimeter_defense.game import play
 from perimeter_defense.learned import GNNPolicy, MLPPolicy
 from perimeter_defense.scenarios import sample_scenario
+from perimeter_defense.training import load_checkpoint
 
 SAMPLES = 100_000
 EPOCHS = 20
@@ -114,10 +115,8 @@ def main() -> None:
     variants.append(("mlp with negotiation", "mlp", mlp, negotiation))
 
     rows = []
-    import torch
-
     for label, policy, checkpoint, options in variants:
-        meta = torch.load(checkpoint, weights_only=True, map_location="cpu")
+        _, meta = load_checkpoint(checkpoint)
         fractions = closed_loop(policy, checkpoint, sizes, args.trials, **options)
         accuracy = float(meta["val_accuracy"])
         rows.append({"variant": label, "val_accuracy": accuracy, "fraction_caught": fractions})
