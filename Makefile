@@ -26,8 +26,9 @@ $(VENV)/.installed: pyproject.toml $(VENV)/.torch-$(TORCH_VERSION)
 	$(BIN)/pip install --quiet -e .
 	touch $@
 
+# torch is named again so that no extra (torchvision, via BenchMARL) can move it off TORCH_VERSION
 $(VENV)/.installed-dev: pyproject.toml $(VENV)/.torch-$(TORCH_VERSION)
-	$(BIN)/pip install --quiet -e ".[dev]"
+	$(BIN)/pip install --quiet -e ".[dev]" torch==$(TORCH_VERSION)
 	touch $@ $(VENV)/.installed
 
 install: $(VENV)/.installed
