@@ -30,6 +30,7 @@ def _required(command: str) -> list[str]:
         "reproduce": ["--out", "x"],
         "generate": ["--samples", "1", "--out", "x"],
         "train": ["--data", "d", "--out", "x"],
+        "dagger": ["--out", "x"],
     }.get(command, [])
 
 

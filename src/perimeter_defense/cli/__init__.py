@@ -107,8 +107,6 @@ def _apply_config(parser: argparse.ArgumentParser, argv: Sequence[str]) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     argv = list(sys.argv[1:] if argv is None else argv)
-    if argv[:1] == ["dagger"]:  # its options, --help included, belong to the recipe's parser
-        return run_dagger(argparse.Namespace(dagger_args=argv[1:]))
     _apply_config(parser, argv)
     args = parser.parse_args(argv)
     try:

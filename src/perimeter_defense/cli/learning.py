@@ -221,23 +221,199 @@ def run_train(args: argparse.Namespace) -> int:
 # dagger
 
 
+def dagger_sizes(text: str) -> tuple[tuple[int, int], ...]:
+    """Argument type of ``--sizes``: ``"10:48,20:24"`` -> ``((10, 48), (20, 24))``."""
+    from perimeter_defense.learn.dagger_config import parse_sizes
+
+    try:
+        return parse_sizes(text)
+    except PerimeterDefenseError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 def add_dagger(sub: argparse._SubParsersAction) -> None:
+    from perimeter_defense.learn.dagger_config import EXPERT_SEES, DaggerConfig, format_sizes
+
+    d = DaggerConfig()
     p = sub.add_parser(
         "dagger",
-        add_help=False,
-        help="train the learned coordination policy gnn by DAgger on its own rollouts",
+        help="train the learned coordination policy gnn (or mlp) by DAgger on its own games",
         description="Round 0 records expert games, each later round the previous network's own"
         " games; every state is labelled by the expert and the network is retrained on all"
-        " rounds so far (perimeter-defense dagger --help lists the options).",
+        " rounds so far. Writes config.json, data-round<r>.npz, model-round<r>.pt, log.json and"
+        " log.txt into the run folder; rerunning the same command resumes an interrupted run.",
     )
-    p.add_argument("dagger_args", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
+    p.add_argument(
+        "--out", required=True, help="run folder: datasets, networks, log.json (required)"
+    )
+    p.add_argument(
+        "--rounds",
+        type=non_negative_int,
+        default=d.rounds,
+        help=f"DAgger rounds after the expert's round 0 (default: {d.rounds})",
+    )
+    p.add_argument(
+        "--sizes",
+        type=dagger_sizes,
+        default=d.sizes,
+        metavar="N:GAMES,...",
+        help=f"team sizes and games played at each per round (default: {format_sizes(d.sizes)})",
+    )
+    p.add_argument(
+        "--record-every",
+        type=positive_int,
+        default=d.record_every,
+        help=f"keep one state every this many steps of a game (default: {d.record_every})",
+    )
+    p.add_argument(
+        "--max-states",
+        type=positive_int,
+        default=d.max_states,
+        help="keep at most this many states per team size and round (default: all)",
+    )
+    p.add_argument(
+        "--epochs",
+        type=positive_int,
+        default=d.epochs,
+        help=f"epochs of round 0, and of every round without --warm-start (default: {d.epochs})",
+    )
+    p.add_argument(
+        "--epochs-later",
+        type=positive_int,
+        default=d.epochs_later,
+        help=f"epochs of each later round under --warm-start (default: {d.epochs_later})",
+    )
+    p.add_argument(
+        "--epochs-last",
+        type=positive_int,
+        default=d.epochs_last,
+        help="epochs of the last round (default: --epochs-later, or --epochs without warm start)",
+    )
+    p.add_argument(
+        "--warm-start",
+        action="store_true",
+        help="start each round from the previous round's network (default: fresh weights)",
+    )
+    p.add_argument(
+        "--lr",
+        type=finite_float,
+        default=d.lr,
+        help=f"initial learning rate, cosine-annealed to 2%% of it (default: {d.lr})",
+    )
+    net = p.add_argument_group("network")
+    net.add_argument(
+        "--hidden", type=positive_int, default=d.hidden, help=f"hidden width (default: {d.hidden})"
+    )
+    net.add_argument(
+        "--message",
+        type=positive_int,
+        default=d.message,
+        help=f"message width (default: {d.message})",
+    )
+    net.add_argument(
+        "--rounds-mp",
+        type=non_negative_int,
+        default=d.rounds_mp,
+        help=f"message-passing rounds, each one hop (<= K; default: {d.rounds_mp})",
+    )
+    net.add_argument(
+        "--sigma",
+        type=finite_float,
+        default=d.sigma,
+        help=f"width of the kernel matching candidates by position, over R (default: {d.sigma})",
+    )
+    net.add_argument(
+        "--no-messages",
+        dest="use_messages",
+        action="store_false",
+        help="no communication: the mlp policy's network (default: messages)",
+    )
+    p.add_argument("--seed", type=non_negative_int, default=d.seed, help="seed (default: 0)")
+    p.add_argument(
+        "--expert-sees",
+        default=d.expert_sees,
+        choices=EXPERT_SEES,
+        help="labelling expert: full matching (all), or each defender matched among its "
+        f"candidates (default: {d.expert_sees})",
+    )
+    p.add_argument(
+        "--rollout-hold",
+        action="store_true",
+        help="the network's own games may hold (default: off)",
+    )
+    p.add_argument(
+        "--no-round0-previous",
+        dest="round0_previous",
+        action="store_false",
+        help="round 0 (expert games) without the previous-target input (default: with it)",
+    )
+    p.add_argument(
+        "--export",
+        default=None,
+        metavar="FILE.pt",
+        help="also write the last round's network to this file (default: none)",
+    )
+    g = p.add_argument_group("game")
+    add_preset_option(g)
+    g.add_argument(
+        "--scenario-family",
+        default=None,
+        choices=("paper", "annulus"),
+        help="initial configurations (default: paper; annulus under --preset calibrated)",
+    )
+    g.add_argument(
+        "--n-intruder-features",
+        type=positive_int,
+        default=None,
+        help="N_A^f, intruders sensed per defender (default: 10)",
+    )
+    g.add_argument(
+        "--speed-ratio", type=finite_float, default=None, help="nu = v_A / v_D (default: 1)"
+    )
+    g.add_argument(
+        "--capture-radius",
+        type=finite_float,
+        default=None,
+        help="capture radius eps in m (default: 0.02)",
+    )
+    g.add_argument("--dt", type=finite_float, default=None, help="time step in s (default: 0.01)")
+    g.add_argument(
+        "--t-max", type=finite_float, default=None, help="horizon in s (default: 20 R / v_A)"
+    )
+
+
+def dagger_config(args: argparse.Namespace):
+    """The recipe of a ``dagger`` command line (checked)."""
+    from perimeter_defense.learn.dagger_config import DaggerConfig
+
+    return DaggerConfig(
+        rounds=args.rounds,
+        sizes=args.sizes,
+        record_every=args.record_every,
+        max_states=args.max_states,
+        epochs=args.epochs,
+        epochs_later=args.epochs_later,
+        epochs_last=args.epochs_last,
+        warm_start=args.warm_start,
+        lr=args.lr,
+        hidden=args.hidden,
+        message=args.message,
+        rounds_mp=args.rounds_mp,
+        sigma=args.sigma,
+        use_messages=args.use_messages,
+        seed=args.seed,
+        expert_sees=args.expert_sees,
+        rollout_hold=args.rollout_hold,
+        round0_previous=args.round0_previous,
+        rules=build_rules(args),
+    )
 
 
 def run_dagger(args: argparse.Namespace) -> int:
-    from perimeter_defense.learn.dagger import main as dagger_main
+    from perimeter_defense.learn.dagger import run_dagger as dagger
 
-    try:
-        dagger_main(args.dagger_args, prog="perimeter-defense dagger")
-    except SystemExit as exc:  # its own parser: --help (0) or a bad option (2)
-        return int(exc.code or 0)
+    check_output_suffix(args.export, ".pt", "--export")
+    config = dagger_config(args)
+    result = dagger(config, args.out, export=args.export, log=lambda line: print(line, flush=True))
+    print(f"{len(result['rounds'])} rounds; networks in {args.out}")
     return 0

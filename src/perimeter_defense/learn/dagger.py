@@ -1,32 +1,49 @@
-"""DAgger training of the coordination policy ``gnn`` (:mod:`.coordination`).
+"""DAgger training of the coordination policies ``gnn`` and ``mlp`` (:mod:`.coordination`).
 
 Round 0 records states of games played by the expert (its own previous plan as the
 "previous target" input); round ``r >= 1`` records states of games played by the round
 ``r - 1`` network itself (closed loop, no negotiation, no rules), labels every state with the
-expert's assignment and trains on the aggregate of all rounds (Ross et al. 2011). Team sizes
-are mixed (the expert labels exactly at any N).
+expert's assignment and trains on the aggregate of all rounds (Ross, Gordon, Bagnell 2011).
+Team sizes are mixed (the expert labels exactly at any N). The recipe is a
+:class:`~perimeter_defense.learn.dagger_config.DaggerConfig`; the games follow its ``rules``.
 
-Usage::
-
-    python -m perimeter_defense.dagger --out runs/coord --rounds 3
-
-writes ``data-round<r>.npz`` (the states of each round), ``model-round<r>.pt`` and
-``log.json``; ``--export FILE`` copies the final network.
+A run folder holds ``config.json`` (the recipe), ``data-round<r>.npz`` (the states of each
+round), ``model-round<r>.pt`` (each round's network, with its training history and the
+checksums of the data it was trained on), ``log.json`` (every round's history) and
+``log.txt`` (the same as text, with wall-clock times). Every file but ``log.txt`` is written
+atomically (a temporary file in the folder, flushed to disk, renamed into place), and the run is
+seeded throughout, so a run killed at any moment and started again ends with the very files an
+uninterrupted run writes: a rerun keeps a round's data only when it is complete and well-formed
+and a round's network only when it was trained on exactly the data now on disk, and rebuilds
+the rest. One run at a time may use a folder.
 """
 
 from __future__ import annotations
 
-import argparse
+import contextlib
+import hashlib
+import io
 import json
-import shutil
+import os
 import time
+from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
-from typing import NoReturn
+from typing import Any
 
 import numpy as np
 import torch
 
+from perimeter_defense.errors import PerimeterDefenseError
+from perimeter_defense.io import (
+    atomic_path,
+    exclusive_lock,
+    read_input_bytes,
+    read_input_text,
+    remove_stale_temporaries,
+)
 from perimeter_defense.learn.coordination import (
+    CAND_CHANNELS,
     CoordConfig,
     CoordinationNetwork,
     CoordinationPolicy,
@@ -36,13 +53,38 @@ from perimeter_defense.learn.coordination import (
     load_coord,
     save_coord,
 )
+from perimeter_defense.learn.dagger_config import DaggerConfig
 from perimeter_defense.policies.base import Policy
 from perimeter_defense.policies.expert import ExpertPolicy
-from perimeter_defense.sim.game import Game, GameConfig
+from perimeter_defense.sim.game import Game
+from perimeter_defense.sim.rules import Rules
 from perimeter_defense.sim.scenarios import sample_scenario
 
 FIELDS = ("cand", "cmask", "cpos", "rot", "dxyz", "nbr", "nmask", "label")
 TRAIN_SEED_BASE = 1_000_000  # far from the evaluation seeds (0.. and 10000..)
+RUN_FORMAT = "perimeter-defense/dagger-run-v1"
+CONFIG_FILE = "config.json"
+LOG_JSON = "log.json"
+LOG_TEXT = "log.txt"
+LOCK_FILE = ".dagger.lock"
+#: Largest round of data read back; a round at the default sizes is a few megabytes.
+MAX_ROUND_BYTES = 1 << 30
+#: The expert re-plans every this many steps (and at every event) in round 0's games.
+EXPERT_REPLAN_EVERY = 10
+
+
+def data_name(r: int) -> str:
+    return f"data-round{r}.npz"
+
+
+def model_name(r: int) -> str:
+    return f"model-round{r}.pt"
+
+
+def run_files(config: DaggerConfig) -> list[str]:
+    """Names of the files a run of ``config`` writes atomically into its folder."""
+    rounds = range(config.rounds + 1)
+    return [CONFIG_FILE, LOG_JSON, *map(data_name, rounds), *map(model_name, rounds)]
 
 
 # --------------------------------------------------------------------------- collection
@@ -56,10 +98,22 @@ def collect(
     max_states: int | None = None,
     use_previous: bool = True,
     label_sees: str = "all",
+    rules: Rules | None = None,
 ) -> dict[str, np.ndarray]:
-    """States of ``games`` N-vs-N games played by ``policy``, one kept every ``record_every``
-    steps, each labelled by the expert. Returns arrays with a leading state axis ``S``."""
-    game = Game(sample_scenario(n, seed=seed, games=games), GameConfig(replan_every=replan_every))
+    """States of ``games`` N-vs-N games played by ``policy`` under ``rules``, one kept every
+    ``record_every`` steps, each labelled by the expert (``rules``: default ``Rules()``).
+
+    Shapes:
+        arrays with a leading state axis ``S``: cand ``(S, N, F, C)``, cmask ``(S, N, F)``,
+        cpos ``(S, N, F, 2)``, rot ``(S, N, 2)``, dxyz ``(S, N, 3)``, nbr and nmask
+        ``(S, N, F_D)``, label ``(S, N)`` (a slot, ``F`` for hold, ``-1`` ignored).
+    """
+    rules = rules if rules is not None else Rules()
+    game = Game(
+        sample_scenario(n, seed=seed, games=games, config=rules.scenario),
+        replace(rules.game, replan_every=replan_every),
+        rules.perception,
+    )
     policy.reset(game, np.random.default_rng(seed))
     prev: np.ndarray | None = None
     targets = np.full(game.defender_alive.shape, -1, dtype=np.int64)
@@ -100,17 +154,79 @@ def collect(
     return data
 
 
-def save_round(groups: dict[int, dict[str, np.ndarray]], path: Path) -> None:
+def round_bytes(groups: dict[int, dict[str, np.ndarray]]) -> bytes:
+    """The ``.npz`` file of one round (its bytes depend on the arrays alone)."""
     flat = {f"n{n}_{k}": v for n, g in groups.items() for k, v in g.items()}
-    np.savez_compressed(path, **flat)  # type: ignore[arg-type]
+    buffer = io.BytesIO()
+    np.savez_compressed(buffer, **flat)  # type: ignore[arg-type]  # stubs type kwargs as bool
+    return buffer.getvalue()
 
 
-def load_round(path: Path) -> dict[int, dict[str, np.ndarray]]:
-    z = np.load(path)
+def read_round(path: Path, config: DaggerConfig) -> tuple[dict[int, dict[str, np.ndarray]], str]:
+    """The states of one round's file and its sha256, checked against ``config``.
+
+    Raises:
+        PerimeterDefenseError: the file is missing, damaged or not what ``config`` records.
+    """
+    raw = read_input_bytes(path, "round data", MAX_ROUND_BYTES)
+    try:
+        with np.load(io.BytesIO(raw), allow_pickle=False) as z:
+            arrays = {key: z[key] for key in z.files}
+    except Exception as exc:  # zipfile and numpy raise many types for a damaged file
+        raise PerimeterDefenseError(
+            f"{str(path)!r} is damaged or not an .npz file: {type(exc).__name__}"
+        ) from None
+    return check_round(arrays, config, path), hashlib.sha256(raw).hexdigest()
+
+
+def check_round(
+    arrays: dict[str, np.ndarray], config: DaggerConfig, path: Path
+) -> dict[int, dict[str, np.ndarray]]:
+    """The arrays of a round file grouped by team size, after checking every member's
+    presence, dtype, shape and range against ``config``.
+
+    Raises:
+        PerimeterDefenseError: naming the first member that is missing, extra or wrong.
+    """
+    where = str(path)
+    expected = {f"n{n}_{k}" for n, _ in config.sizes for k in FIELDS}
+    missing = sorted(expected - set(arrays))
+    if missing:
+        raise PerimeterDefenseError(f"{where!r} lacks {missing[0]} ({len(missing)} missing)")
+    extra = sorted(set(arrays) - expected)
+    if extra:
+        raise PerimeterDefenseError(f"{where!r} holds {extra[0]!r}, which the recipe never writes")
+    f, fd = config.n_candidates, config.rules.perception.n_defender_features
     groups: dict[int, dict[str, np.ndarray]] = {}
-    for key in z.files:
-        n, k = key.split("_", 1)
-        groups.setdefault(int(n[1:]), {})[k] = z[key]
+    for n, _ in config.sizes:
+        g = {k: arrays[f"n{n}_{k}"] for k in FIELDS}
+        s = g["label"].shape[0] if g["label"].ndim else 0
+        if s == 0:
+            raise PerimeterDefenseError(f"{where!r} holds no state of team size {n}")
+        shapes = {
+            "cand": ((s, n, f, CAND_CHANNELS), np.float32),
+            "cmask": ((s, n, f), np.bool_),
+            "cpos": ((s, n, f, 2), np.float32),
+            "rot": ((s, n, 2), np.float32),
+            "dxyz": ((s, n, 3), np.float32),
+            "nbr": ((s, n, fd), np.int16),
+            "nmask": ((s, n, fd), np.bool_),
+            "label": ((s, n), np.int8),
+        }
+        for k, (shape, dtype) in shapes.items():
+            if g[k].shape != shape or g[k].dtype != dtype:
+                raise PerimeterDefenseError(
+                    f"{where!r}: n{n}_{k} is {g[k].dtype}{list(g[k].shape)}, "
+                    f"expected {np.dtype(dtype)}{list(shape)}"
+                )
+        for k in ("cand", "cpos", "rot", "dxyz"):
+            if not np.isfinite(g[k]).all():
+                raise PerimeterDefenseError(f"{where!r}: n{n}_{k} holds non-finite values")
+        if ((g["label"] < -1) | (g["label"] > f)).any():
+            raise PerimeterDefenseError(f"{where!r}: n{n}_label lies outside [-1, {f}]")
+        if ((g["nbr"] < 0) | (g["nbr"] >= n)).any():
+            raise PerimeterDefenseError(f"{where!r}: n{n}_nbr names a defender outside [0, {n})")
+        groups[n] = g
     return groups
 
 
@@ -167,7 +283,8 @@ def chunks(groups: dict, defenders_per_batch: int, rng: np.random.Generator) -> 
     return [out[i] for i in order]
 
 
-def evaluate_accuracy(model: CoordinationNetwork, groups: dict) -> dict[int, float]:
+def coordination_accuracy(model: CoordinationNetwork, groups: dict) -> dict[int, float]:
+    """Agreement with the expert per team size, over the defenders that have a decision."""
     model.eval()
     acc = {}
     with torch.inference_mode():
@@ -192,10 +309,16 @@ def train_model(
     init: CoordinationNetwork | None = None,
     defenders_per_batch: int = 1024,
     aux_weight: float = 0.3,
-    log=print,
+    log: Callable[[str], None] | None = print,
 ) -> tuple[CoordinationNetwork, dict]:
-    torch.manual_seed(seed)
-    model = CoordinationNetwork(config)
+    """A network trained on ``groups`` (team size -> arrays of :func:`collect`).
+
+    A pure function of its arguments: the initial weights come from a generator seeded by
+    ``seed`` (the global torch generator is left as it was), and the batch order too.
+    """
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        model = CoordinationNetwork(config)
     if init is not None:
         model.load_state_dict(init.state_dict())
     tr, va = split(groups, 0.1, seed)
@@ -221,12 +344,13 @@ def train_model(
             opt.step()
             sched.step()
             losses.append(float(ce[-1].detach()))
-        acc = evaluate_accuracy(model, va)
-        hist.append({"epoch": ep, "loss": float(np.mean(losses)), "val_acc": acc})
+        acc = coordination_accuracy(model, va)
+        mean_loss = float(np.mean(losses)) if losses else float("nan")
+        hist.append({"epoch": ep, "loss": mean_loss, "val_acc": acc})
         if log is None:
             continue
         log(
-            f"  epoch {ep} loss {np.mean(losses):.4f} val_acc "
+            f"  epoch {ep} loss {mean_loss:.4f} val_acc "
             + " ".join(f"N{n}:{a:.3f}" for n, a in sorted(acc.items()))
             + f" ({time.perf_counter() - t0:.0f}s)"
         )
@@ -234,150 +358,262 @@ def train_model(
     return model, {"history": hist}
 
 
+# --------------------------------------------------------------------------- files
+def _write_durably(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically and flush it to disk before the rename, so the
+    name never points at a partial file, even after a power cut."""
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+    with contextlib.suppress(OSError):  # not every file system lets a folder be fsync'ed
+        fd = os.open(path.parent, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
+def _json_bytes(data: Any) -> bytes:
+    return (json.dumps(data, indent=1, sort_keys=True) + "\n").encode()
+
+
+def _model_bytes(model: CoordinationNetwork, **meta: Any) -> bytes:
+    # to memory, not to the temporary file: torch names a file's records after the file, so
+    # the same network saved under two temporary names would give two different files
+    buffer = io.BytesIO()
+    save_coord(model, buffer, **meta)  # type: ignore[arg-type]  # torch.save takes a file too
+    return buffer.getvalue()
+
+
+class _TextLog:
+    """``log.txt``: lines appended, never through a symbolic link."""
+
+    def __init__(self, path: Path, echo: Callable[[str], None] | None) -> None:
+        self.path = path
+        self.echo = echo
+
+    def check(self) -> None:
+        if self.path.is_symlink() or (self.path.exists() and not self.path.is_file()):
+            raise PerimeterDefenseError(
+                f"{str(self.path)!r} is a symbolic link or not a regular file; "
+                "the run appends to it only as a plain file: remove it"
+            )
+
+    def __call__(self, message: str) -> None:
+        if self.echo is not None:
+            self.echo(message)
+        try:
+            fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_NOFOLLOW, 0o644)
+        except OSError as exc:  # a link put there while the run goes on
+            raise PerimeterDefenseError(f"cannot append to {str(self.path)!r}: {exc}") from None
+        try:
+            os.write(fd, (message + "\n").encode())
+        finally:
+            os.close(fd)
+
+
 # --------------------------------------------------------------------------- DAgger
-def parse_sizes(text: str) -> dict[int, int]:
-    """``"10:48,40:12"`` -> ``{10: 48, 40: 12}`` (team size: games per round)."""
-    out = {}
-    for part in text.split(","):
-        n, g = part.split(":")
-        out[int(n)] = int(g)
-    return out
+def run_dagger(
+    config: DaggerConfig,
+    out: str | os.PathLike,
+    export: str | os.PathLike | None = None,
+    log: Callable[[str], None] | None = print,
+) -> dict:
+    """Run (or finish) the DAgger rounds of ``config`` in the folder ``out``.
+
+    Args:
+        config: the recipe.
+        out: run folder (see the module's docstring for what it holds).
+        export: also write the last round's network to this file.
+        log: where progress lines go besides ``log.txt`` (None: only there).
+
+    Returns:
+        ``{"rounds": [...], "model": path of the last network}``; the rows are ``log.json``'s.
+
+    Raises:
+        PerimeterDefenseError: the folder is in use by another run, holds a run of another
+            recipe, or holds files the run cannot use; nothing is written then.
+    """
+    network = config.network()  # checked before anything touches the disk
+    out = Path(out)
+    fresh = not out.exists()
+    try:
+        with exclusive_lock(out / LOCK_FILE, f"run folder {str(out)!r}"):
+            return _run(config, network, out, Path(export) if export else None, log)
+    except PerimeterDefenseError:
+        if fresh:  # refused before any output: leave no folder behind
+            with contextlib.suppress(OSError):
+                (out / LOCK_FILE).unlink()
+                out.rmdir()
+        raise
 
 
-def run_dagger(args: argparse.Namespace) -> None:
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+def _check_config_file(out: Path, config: DaggerConfig) -> dict:
+    """The recipe record of the folder; refuses a folder holding a run of another recipe."""
+    record = {"format": RUN_FORMAT, "dagger_config": config.to_json()}
+    path = out / CONFIG_FILE
+    if path.exists() or path.is_symlink():
+        try:
+            stored = json.loads(read_input_text(path, "run record"))
+        except json.JSONDecodeError:
+            stored = None
+        if not isinstance(stored, dict) or stored.get("format") != RUN_FORMAT:
+            raise PerimeterDefenseError(
+                f"{str(path)!r} is not a DAgger run record; use another --out folder"
+            )
+        old = stored.get("dagger_config")
+        new = json.loads(json.dumps(record["dagger_config"]))
+        if old != new:
+            old = old if isinstance(old, dict) else {}
+            changed = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
+            raise PerimeterDefenseError(
+                f"{str(out)!r} holds a DAgger run with other settings ({', '.join(changed)});"
+                " use another --out folder or the same settings to resume"
+            )
+        return record
+    found = sorted(p.name for p in out.glob("*-round*") if p.name.endswith((".npz", ".pt")))
+    if found:
+        raise PerimeterDefenseError(
+            f"{str(out)!r} holds {found[0]} but no {CONFIG_FILE}: not a run of this version;"
+            " use another --out folder"
+        )
+    _write_durably(path, _json_bytes(record))
+    return record
+
+
+def _trusted_model(path: Path, want: dict) -> tuple[CoordinationNetwork, dict] | str:
+    """The network of a finished round, or why it cannot be trusted (it must have been
+    trained on exactly ``want``'s recipe and data)."""
+    if not path.exists() and not path.is_symlink():
+        return "missing"
+    try:
+        model, meta = load_coord(path)
+    except PerimeterDefenseError as exc:
+        return str(exc)
+    for key, value in want.items():
+        if meta.get(key) != value:
+            return f"it was trained on other {key.split('_')[0]}"
+    if not all(k in meta for k in ("history", "val_acc", "states")):
+        return "it lacks its training history"
+    return model, meta
+
+
+def _round_row(meta: dict) -> dict:
+    return {
+        "round": meta["round"],
+        "epochs": len(meta["history"]),
+        "states": {str(n): s for n, s in meta["states"].items()},
+        "history": [
+            {**h, "val_acc": {str(n): a for n, a in h["val_acc"].items()}} for h in meta["history"]
+        ],
+        "val_acc": {str(n): a for n, a in meta["val_acc"].items()},
+    }
+
+
+def _run(
+    config: DaggerConfig,
+    network: CoordConfig,
+    out: Path,
+    export: Path | None,
+    echo: Callable[[str], None] | None,
+) -> dict:
+    log = _TextLog(out / LOG_TEXT, echo)
+    log.check()
+    remove_stale_temporaries(out, run_files(config))
+    if export is not None:
+        remove_stale_temporaries(export.parent, [export.name])
+    record = _check_config_file(out, config)
+    config_sha = hashlib.sha256(_json_bytes(record)).hexdigest()
     torch.set_num_threads(1)
-    sizes = parse_sizes(args.sizes)
-    config = CoordConfig(
-        hidden=args.hidden,
-        message=args.message,
-        rounds=args.rounds_mp,
-        sigma=args.sigma,
-        use_messages=not args.no_messages,
-    )
-    log_rows: list[dict] = []
-    logfile = out / "log.txt"
-
-    def log(msg: str) -> None:
-        print(msg, flush=True)
-        with open(logfile, "a") as fh:
-            fh.write(msg + "\n")
-
     data: dict = {}
+    data_sha: list[str] = []
+    rows: list[dict] = []
     model: CoordinationNetwork | None = None
     start = time.perf_counter()
-    for r in range(args.rounds + 1):
-        path = out / f"data-round{r}.npz"
+    for r in range(config.rounds + 1):
+        path = out / data_name(r)
         t0 = time.perf_counter()
-        if path.exists():
-            new = load_round(path)
-        else:
-            new = {}
-            for n, games in sizes.items():
-                seed = TRAIN_SEED_BASE + 10_000 * r + 100 * n + args.seed * 1_000_000
-                if r == 0:
-                    policy: Policy = ExpertPolicy()
-                    replan = 10
-                else:
-                    policy = CoordinationPolicy(
-                        out / f"model-round{r - 1}.pt", allow_hold=args.rollout_hold, threads=None
-                    )
-                    replan = 1
-                new[n] = collect(
-                    policy,
-                    n,
-                    games,
-                    seed,
-                    args.record_every,
-                    replan,
-                    max_states=args.max_states,
-                    use_previous=(r > 0 or args.round0_previous),
-                    label_sees=args.expert_sees,
-                )
-            save_round(new, path)
+        new: dict[int, dict[str, np.ndarray]] | None = None
+        if path.exists() or path.is_symlink():
+            try:
+                new, sha = read_round(path, config)
+            except PerimeterDefenseError as exc:
+                log(f"round {r}: {exc}; collecting it again")
+        if new is None:
+            new = _collect_round(config, out, r)
+            raw = round_bytes(new)
+            _write_durably(path, raw)
+            sha = hashlib.sha256(raw).hexdigest()
         data = merge(data, new)
-        t_collect = time.perf_counter() - t0
+        data_sha.append(sha)
         log(
             f"round {r}: states "
             + " ".join(f"N{n}:{len(g['label'])}" for n, g in sorted(new.items()))
-            + f" (aggregate {sum(len(g['label']) for g in data.values())}) in {t_collect:.0f}s"
+            + f" (aggregate {sum(len(g['label']) for g in data.values())})"
+            + f" in {time.perf_counter() - t0:.0f}s"
         )
-        done_path = out / f"model-round{r}.pt"
-        if done_path.exists():
-            model, _ = load_coord(done_path)  # resume: this round is already trained
-            log(f"round {r}: model loaded from {done_path}")
-            continue
-        t0 = time.perf_counter()
-        epochs = args.epochs if (r == 0 or not args.warm_start) else args.epochs_later
-        if r == args.rounds and r > 0 and args.epochs_last is not None:
-            epochs = args.epochs_last  # a longer cosine schedule for the exported round
-        model, info = train_model(
-            data,
-            config,
-            epochs,
-            lr=args.lr,
-            seed=args.seed + r,
-            init=model if args.warm_start else None,
-            log=log,
-        )
-        save_coord(
-            model, out / f"model-round{r}.pt", round=r, val_acc=info["history"][-1]["val_acc"]
-        )
-        t_train = time.perf_counter() - t0
-        log(f"round {r}: trained in {t_train:.0f}s; total {time.perf_counter() - start:.0f}s")
-        log_rows.append({"round": r, "collect_s": t_collect, "train_s": t_train, **info})
-        (out / "log.json").write_text(json.dumps(log_rows, indent=1))
-    if args.export:
-        shutil.copyfile(out / f"model-round{args.rounds}.pt", args.export)
+        model_path = out / model_name(r)
+        want = {"round": r, "config_sha256": config_sha, "data_sha256": list(data_sha)}
+        found = _trusted_model(model_path, want)
+        if isinstance(found, tuple):
+            model, meta = found
+            log(f"round {r}: network kept from {model_path.name}")
+        else:
+            if found != "missing":
+                log(f"round {r}: {model_path.name} is not used ({found}); training again")
+            t0 = time.perf_counter()
+            model, info = train_model(
+                data,
+                network,
+                config.round_epochs(r),
+                lr=config.lr,
+                seed=config.seed + r,
+                init=model if config.warm_start else None,
+                log=log,
+            )
+            meta = {
+                **want,
+                "states": {n: int(len(g["label"])) for n, g in new.items()},
+                "history": info["history"],
+                "val_acc": info["history"][-1]["val_acc"] if info["history"] else {},
+            }
+            _write_durably(model_path, _model_bytes(model, **meta))
+            log(f"round {r}: trained in {time.perf_counter() - t0:.0f}s")
+        rows.append(_round_row(meta))
+        _write_durably(out / LOG_JSON, _json_bytes(rows))
+    last = out / model_name(config.rounds)
+    if export is not None:
+        _write_durably(export, read_input_bytes(last, "checkpoint"))
+        log(f"network written to {export}")
     log(f"done in {time.perf_counter() - start:.0f}s")
+    return {"rounds": rows, "model": str(last)}
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> NoReturn:  # one line, exit code 2, as every command
-        self.exit(2, f"{self.prog}: error: {message}\n")
-
-
-def main(argv: list[str] | None = None, prog: str | None = None) -> None:
-    """The recipe's command line (``perimeter-defense dagger``)."""
-    p = _Parser(prog=prog, description=__doc__.splitlines()[0])
-    p.add_argument("--out", required=True, help="run folder: datasets, networks, log.json")
-    p.add_argument("--rounds", type=int, default=3, help="DAgger rounds after round 0")
-    p.add_argument("--sizes", default="10:48,20:24,40:12,100:4", help="N:games per round")
-    p.add_argument("--record-every", type=int, default=10)
-    p.add_argument("--max-states", type=int, default=None, help="cap per size and round")
-    p.add_argument("--epochs", type=int, default=8)
-    p.add_argument("--epochs-later", type=int, default=4)
-    p.add_argument("--warm-start", action="store_true")
-    p.add_argument(
-        "--epochs-last",
-        type=int,
-        default=None,
-        help="epochs of the last round (default: --epochs-later, or --epochs without warm start)",
-    )
-    p.add_argument("--lr", type=float, default=3e-3)
-    p.add_argument("--hidden", type=int, default=48)
-    p.add_argument("--message", type=int, default=32)
-    p.add_argument("--rounds-mp", type=int, default=3, help="message-passing rounds (<= K)")
-    p.add_argument("--sigma", type=float, default=0.02)
-    p.add_argument("--no-messages", action="store_true")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument(
-        "--expert-sees",
-        default="all",
-        choices=("all", "candidates"),
-        help="labelling expert: full matching, or each defender matched among its candidates",
-    )
-    p.add_argument("--rollout-hold", action="store_true", help="learner rollouts may hold")
-    p.add_argument(
-        "--no-round0-previous",
-        dest="round0_previous",
-        action="store_false",
-        help="round 0 (expert rollouts) without the previous-target input",
-    )
-    p.add_argument("--export", default=None)
-    run_dagger(p.parse_args(argv))
-
-
-if __name__ == "__main__":
-    main()
+def _collect_round(config: DaggerConfig, out: Path, r: int) -> dict[int, dict[str, np.ndarray]]:
+    """The states of round ``r``: the expert's games (r = 0) or the previous network's."""
+    new = {}
+    for n, games in config.sizes:
+        seed = TRAIN_SEED_BASE + 10_000 * r + 100 * n + config.seed * 1_000_000
+        if r == 0:
+            policy: Policy = ExpertPolicy()
+            replan = EXPERT_REPLAN_EVERY
+        else:
+            policy = CoordinationPolicy(
+                out / model_name(r - 1), allow_hold=config.rollout_hold, threads=None
+            )
+            replan = 1
+        new[n] = collect(
+            policy,
+            n,
+            games,
+            seed,
+            config.record_every,
+            replan,
+            max_states=config.max_states,
+            use_previous=(r > 0 or config.round0_previous),
+            label_sees=config.expert_sees,
+            rules=config.rules,
+        )
+    return new

@@ -1,0 +1,180 @@
+"""The DAgger recipe of the coordination policies ``gnn`` and ``mlp`` as one checked value.
+
+Importing this module does not import PyTorch, so the command line can read the defaults and
+bounds of every option from :class:`DaggerConfig` without paying for it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import TYPE_CHECKING, Any
+
+from perimeter_defense.errors import PerimeterDefenseError
+from perimeter_defense.sim.rules import Rules
+
+if TYPE_CHECKING:
+    from perimeter_defense.learn.coordination import CoordConfig
+
+#: Who labels the states: the full matching, or each defender matched among its candidates.
+EXPERT_SEES = ("all", "candidates")
+#: Largest team size and number of games per round one entry of ``sizes`` may ask for: a
+#: round keeps every state of its games in memory.
+MAX_TEAM_SIZE = 10_000
+MAX_GAMES = 100_000
+
+
+@dataclass(frozen=True)
+class DaggerConfig:
+    """DAgger training of a coordination network (Ross, Gordon, Bagnell 2011).
+
+    Round 0 records states of games the expert plays; round ``r >= 1`` records states of
+    games the round ``r - 1`` network plays; every state is labelled by the expert and each
+    round's network is trained on the states of all rounds so far.
+    """
+
+    rounds: int = 3
+    """DAgger rounds after the expert's round 0."""
+    sizes: tuple[tuple[int, int], ...] = ((10, 48), (20, 24), (40, 12), (100, 4))
+    """Team sizes N and the games played at each per round, as (N, games) pairs."""
+    record_every: int = 10
+    """Keep one state every this many steps of each game."""
+    max_states: int | None = None
+    """Keep at most this many states per team size and round (None: all)."""
+    epochs: int = 8
+    """Epochs of round 0, and of every round without warm start."""
+    epochs_later: int = 4
+    """Epochs of each round after round 0 under warm start."""
+    epochs_last: int | None = None
+    """Epochs of the last round when it is not round 0 (None: as the other rounds)."""
+    warm_start: bool = False
+    """Start each round from the previous round's network instead of fresh weights."""
+    lr: float = 3e-3
+    """Initial learning rate, cosine-annealed to 2 % of it over each round."""
+    hidden: int = 48
+    """Width of the network's hidden layers."""
+    message: int = 32
+    """Width of the messages between neighbours."""
+    rounds_mp: int = 3
+    """Message-passing rounds of the network (each one hop; at most K keeps it K-local)."""
+    sigma: float = 0.02
+    """Width of the kernel matching candidates by ground position, over R."""
+    use_messages: bool = True
+    """Pass messages between neighbours (False: the ``mlp`` policy)."""
+    seed: int = 0
+    """Seed of the games, the initial weights and the batch order."""
+    expert_sees: str = "all"
+    """Pairs the labelling expert may match: all (full information) or each defender's
+    candidates."""
+    rollout_hold: bool = False
+    """Let the network's hold logit win in its own rollouts."""
+    round0_previous: bool = True
+    """Give round 0's states (the expert's games) the previous-target input."""
+    rules: Rules = Rules()
+    """Game rules, perception and scenario family of the recorded games."""
+
+    def __post_init__(self) -> None:
+        for name in ("rounds", "seed"):
+            _check_int(name, getattr(self, name), 0)
+        for name in ("record_every", "epochs", "epochs_later", "hidden", "message"):
+            _check_int(name, getattr(self, name), 1)
+        _check_int("rounds_mp", self.rounds_mp, 0)
+        for name in ("max_states", "epochs_last"):
+            if getattr(self, name) is not None:
+                _check_int(name, getattr(self, name), 1)
+        for name in ("lr", "sigma"):
+            value = getattr(self, name)
+            if not isinstance(value, int | float) or not math.isfinite(value) or value <= 0:
+                raise PerimeterDefenseError(
+                    f"{name} must be a positive finite number; got {value!r}"
+                )
+        if self.expert_sees not in EXPERT_SEES:
+            raise PerimeterDefenseError(
+                f"expert_sees must be one of {', '.join(EXPERT_SEES)}; got {self.expert_sees!r}"
+            )
+        check_sizes(self.sizes)
+
+    @property
+    def n_candidates(self) -> int:
+        """``N_A^f`` of the recorded states and of the network."""
+        return self.rules.perception.n_intruder_features
+
+    def round_epochs(self, r: int) -> int:
+        """Epochs of round ``r``."""
+        if r > 0 and r == self.rounds and self.epochs_last is not None:
+            return self.epochs_last  # a longer cosine schedule for the exported round
+        return self.epochs_later if (r > 0 and self.warm_start) else self.epochs
+
+    def network(self) -> CoordConfig:
+        """The network's configuration (checked against its bounds)."""
+        from perimeter_defense.learn.coordination import CoordConfig
+
+        return CoordConfig(
+            n_candidates=self.n_candidates,
+            hidden=self.hidden,
+            message=self.message,
+            rounds=self.rounds_mp,
+            sigma=self.sigma,
+            use_messages=self.use_messages,
+        )
+
+    def to_json(self) -> dict[str, Any]:
+        """The recipe as a JSON-ready dict (the rules as their stages)."""
+        data = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "rules"}
+        data["sizes"] = format_sizes(self.sizes)
+        data["rules"] = self.rules.to_json()
+        return data
+
+
+def _check_int(name: str, value: Any, low: int) -> None:
+    if not isinstance(value, int) or isinstance(value, bool) or value < low:
+        kind = "positive" if low == 1 else "non-negative"
+        raise PerimeterDefenseError(f"{name} must be a {kind} integer; got {value!r}")
+
+
+def check_sizes(sizes: Any) -> None:
+    """Raise unless ``sizes`` is a non-empty tuple of distinct ``(N, games)`` pairs in bounds."""
+    if not isinstance(sizes, tuple) or not sizes:
+        raise PerimeterDefenseError(f"sizes must be a non-empty tuple of (N, games); got {sizes!r}")
+    seen: set[int] = set()
+    for pair in sizes:
+        if not (isinstance(pair, tuple) and len(pair) == 2):
+            raise PerimeterDefenseError(f"sizes must hold (N, games) pairs; got {pair!r}")
+        n, games = pair
+        for what, value, top in (("team size", n, MAX_TEAM_SIZE), ("games", games, MAX_GAMES)):
+            if not isinstance(value, int) or isinstance(value, bool) or not 1 <= value <= top:
+                raise PerimeterDefenseError(
+                    f"{what} of {n}:{games} must be an integer in [1, {top}]; got {value!r}"
+                )
+        if n in seen:
+            raise PerimeterDefenseError(f"team size {n} is given twice in sizes")
+        seen.add(n)
+
+
+def parse_sizes(text: str) -> tuple[tuple[int, int], ...]:
+    """``"10:48,40:12"`` -> ``((10, 48), (40, 12))`` (team size: games per round).
+
+    Raises:
+        PerimeterDefenseError: an item that is not ``N:GAMES`` with integers in bounds.
+    """
+    pairs = []
+    for part in text.split(","):
+        n, sep, games = part.strip().partition(":")
+        if not sep or not n.strip() or not games.strip():
+            raise PerimeterDefenseError(
+                f"expected N:GAMES pairs such as 10:48,20:24; got {part.strip()!r}"
+            )
+        try:
+            pairs.append((int(n), int(games)))
+        except ValueError:
+            raise PerimeterDefenseError(
+                f"expected integers in N:GAMES; got {part.strip()!r}"
+            ) from None
+    sizes = tuple(pairs)
+    check_sizes(sizes)
+    return sizes
+
+
+def format_sizes(sizes: tuple[tuple[int, int], ...]) -> str:
+    """The inverse of :func:`parse_sizes`."""
+    return ",".join(f"{n}:{games}" for n, games in sizes)
