@@ -367,6 +367,7 @@ class Game:
         targets: np.ndarray,
         opponents: np.ndarray | None = None,
         headings: np.ndarray | None = None,
+        intruder_headings: np.ndarray | None = None,
     ) -> np.ndarray:
         """Advance every unfinished game by ``dt``.
 
@@ -377,6 +378,9 @@ class Game:
             headings: optional ``(B, N)`` azimuth of a base-circle point each defender heads
                 for along the great circle, whatever its target; NaN where the defender
                 follows its target instead (continuous actions of the environment).
+            intruder_headings: optional ``(B, M)`` azimuth of the base-circle point each
+                intruder runs to in a straight line, whatever its opponent; NaN where the
+                intruder follows its strategy (intruders as learning agents).
 
         Returns:
             ``(B,)`` bool, games in which an agent was consumed this step.
@@ -429,6 +433,14 @@ class Game:
                 validate=False,
             )
             theta_a[ob, oj] = th
+        if intruder_headings is not None:
+            intruder_headings = np.asarray(intruder_headings, dtype=float)
+            if intruder_headings.shape != theta_a.shape:
+                raise PerimeterDefenseError(
+                    f"intruder_headings must have shape {theta_a.shape}; "
+                    f"got {intruder_headings.shape}"
+                )
+            theta_a = np.where(np.isfinite(intruder_headings), intruder_headings, theta_a)
         self.breaching = np.where(live, theta_a, np.nan)
         self.defender_breaching = theta_d
 
