@@ -1,7 +1,8 @@
 # Two commands do everything on a fresh clone:
 #   make demo   create .venv, install, play the demo games on the shipped models
 #   make test   create .venv if needed, install with the dev extras, lint, type-check, check the
-#               import layers (import-linter), run the suite
+#               import layers (import-linter), build the docs with warnings as errors, run the suite
+#   make docs   build the documentation site into docs/_build/html
 #
 # PyTorch is installed first and pinned here so pip does not pull a multi-GB CUDA build on a
 # CPU machine; on a GPU machine, override it: make test TORCH_VERSION=2.14.1
@@ -11,8 +12,10 @@ TORCH_VERSION ?= 2.13.0
 VENV := .venv
 BIN := $(VENV)/bin
 DEMO_OUT ?= demo-out
+# extra options of sphinx-build; make test passes -W (warnings are errors)
+SPHINXOPTS ?=
 
-.PHONY: demo test lint install install-dev clean
+.PHONY: demo test lint docs install install-dev install-docs clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -35,6 +38,8 @@ install: $(VENV)/.installed
 
 install-dev: $(VENV)/.installed-dev
 
+install-docs: $(VENV)/.installed-docs
+
 demo: install
 	$(BIN)/perimeter-defense demo --out $(DEMO_OUT)
 
@@ -44,8 +49,12 @@ lint: install-dev
 	$(BIN)/mypy src
 	$(BIN)/lint-imports
 
+docs: install-docs
+	$(BIN)/python -m sphinx -b html -q $(SPHINXOPTS) docs docs/_build/html
+
 test: lint
+	$(MAKE) docs SPHINXOPTS="-W --keep-going"
 	$(BIN)/python -m pytest -q
 
 clean:
-	rm -rf $(VENV) $(DEMO_OUT) .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) $(DEMO_OUT) .pytest_cache .mypy_cache .ruff_cache docs/_build

@@ -2,12 +2,16 @@
 
 Every variant is built with the package's own commands (``generate`` and ``train``, printed as
 they run) and scored in closed loop with paired seeds on the default scenario and ``matched``
-intruders (trial ``t`` plays ``sample_scenario(N, seed=t)``), as ``evaluate`` does:
+intruders (trial ``t`` plays ``sample_scenario(N, seed=t)``), as ``evaluate`` does. The network
+is the paper's (``train``), played with this project's local rules around it (catchable,
+commit; ``perimeter_defense.learn.learned.GNNPolicy``) and the hand negotiation, the recipe the
+previous release shipped as ``gnn``:
 
 - ``K``: hops of the graph filters (1, 2, 3 = shipped, 4);
 - ``N_A^f``: intruders sensed per defender (1, 3, 5, 10 = shipped);
 - positions only: without each candidate's payoff among the inputs;
-- DAgger: one aggregation round of states visited by the shipped recipe's own games;
+- DAgger: one aggregation round of states visited by ``gnn-paper+negotiate`` games of the
+  shipped recipe's network;
 - no negotiation: the shipped network, every defender taking its own best candidate;
 - mlp: the same network without graph filters (and so without negotiation);
 - mlp with negotiation: the mlp network with the gnn's negotiation (2 K rounds of K hops).
@@ -26,7 +30,6 @@ from pathlib import Path
 import numpy as np
 
 from perimeter_defense.cli import main as cli
-from perimeter_defense.experiments.evaluation import Cell, play_cell
 from perimeter_defense.learn.checkpoint import load_checkpoint
 from perimeter_defense.learn.learned import GNNPolicy, MLPPolicy
 from perimeter_defense.policies.rollout import play
@@ -50,7 +53,7 @@ def dataset(work: Path, sensed: int, dagger_from: Path | None = None) -> Path:
         run(
             ["generate", "--samples", str(SAMPLES // 2), "--team-size", "10", "--no-progress"]
             + ["--n-intruder-features", str(sensed), "--out", str(folder)]
-            + ["--dagger-policy", "gnn", "--dagger-checkpoint", str(dagger_from)]
+            + ["--dagger-policy", "gnn-paper+negotiate", "--dagger-checkpoint", str(dagger_from)]
         )
     return folder
 
@@ -65,18 +68,20 @@ def network(work: Path, name: str, data: Path, *options: str) -> Path:
 
 
 def closed_loop(policy: str, checkpoint: Path, sizes, trials: int, **options) -> dict[int, float]:
-    """Mean fraction caught per team size over paired seeds."""
+    """Mean fraction caught per team size over paired seeds, re-planning every step.
+
+    ``gnn`` is the network with the local rules around it (catchable, commit) and, unless
+    ``options`` say otherwise, the hand negotiation of ``2 K`` rounds of ``K`` hops.
+    """
+    if policy == "gnn":
+        hops = int(load_checkpoint(checkpoint)[1]["model_config"]["hops"])
+        options = {"negotiation_rounds": 2 * max(hops, 1), **options}
+    kind = GNNPolicy if policy == "gnn" else MLPPolicy
     out = {}
     for n in sizes:
         caught = []
         for t in range(trials):
-            if options:  # a policy option the evaluation cells do not carry
-                kind = GNNPolicy if policy == "gnn" else MLPPolicy
-                result = play(sample_scenario(n, seed=t), kind(checkpoint, **options), seed=t)
-            else:
-                result = play_cell(
-                    Cell.make(policy, n, seed=t, trial=t, checkpoint=str(checkpoint))
-                )
+            result = play(sample_scenario(n, seed=t), kind(checkpoint, **options), seed=t)
             caught.append(int(result.captures[0]) / n)
         out[n] = float(np.mean(caught))
     return out

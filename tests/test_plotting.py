@@ -184,3 +184,58 @@ def test_cli_simulate_writes_all_pictures(tmp_path, capsys):
 def test_cli_rejects_wrong_picture_suffix(tmp_path, capsys):
     assert main(["simulate", "--team-size", "2", "--render", str(tmp_path / "x.gif")]) == 2
     assert "--render expects a .png file" in capsys.readouterr().err
+
+
+def test_every_registered_policy_has_its_own_colour_and_marker():
+    from perimeter_defense.plotting.style import POLICY_STYLES, policy_style
+    from perimeter_defense.policies.registry import policy_names
+
+    styles = [policy_style(name) for name in policy_names()]
+    assert set(policy_names()) <= set(POLICY_STYLES)
+    assert len({s["color"] for s in styles}) == len(styles)
+    assert len({s["marker"] for s in styles}) == len(styles)
+    negotiated = policy_style("greedy+negotiate")
+    assert negotiated["color"] == policy_style("greedy")["color"]
+    assert negotiated["linestyle"] == "--"
+    assert policy_style("my-net") == policy_style("my-net")  # unknown names: stable
+
+
+def test_fraction_by_team_size_draws_each_policy_in_its_style():
+    from matplotlib.colors import to_rgba
+
+    from perimeter_defense.experiments import figures
+    from perimeter_defense.plotting.style import policy_style
+
+    policies = ("gnn", "mlp-paper", "expert")
+    rows = [
+        {"policy": p, "team_size": n, "n_intruders": n, "seed": s, "captures": (s + k) % (n + 1)}
+        for k, p in enumerate(policies)
+        for n in (2, 4, 20)
+        for s in range(3)
+    ]
+    fig = figures.plot_fraction_by_team_size(rows)
+    assert "95% confidence interval of the mean" in fig.get_suptitle()
+    for ax in fig.axes:
+        lines = {line.get_label(): line for line in ax.get_lines()}
+        assert set(lines) == set(policies)
+        for name, line in lines.items():
+            assert to_rgba(line.get_color()) == to_rgba(policy_style(name)["color"])
+            assert line.get_marker() == policy_style(name)["marker"]
+        assert len(ax.collections) == len(policies)  # one bar of intervals per policy
+
+
+def test_mean_intervals_are_student_t_intervals_of_the_mean():
+    from scipy import stats
+
+    from perimeter_defense.experiments import figures
+
+    captures = [0, 1, 1, 2]
+    rows = [
+        {"policy": "gnn", "team_size": 2, "n_intruders": 2, "seed": s, "captures": c}
+        for s, c in enumerate(captures)
+    ]
+    xs, mean, half = figures.mean_intervals(rows, "team_size", "policy")["gnn"]
+    f = np.asarray(captures) / 2
+    expected = stats.t.ppf(0.975, 3) * f.std(ddof=1) / 2
+    assert xs.tolist() == [2.0] and mean[0] == pytest.approx(f.mean())
+    assert half[0] == pytest.approx(expected)

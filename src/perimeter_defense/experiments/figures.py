@@ -2,8 +2,10 @@
 
 Every function takes data and returns a matplotlib :class:`~matplotlib.figure.Figure` on the
 Agg canvas (no pyplot state); the caller saves it. Curves are the fraction of intruders caught,
-mean over trials with a band of one standard deviation (population, as in
-:mod:`perimeter_defense.tables`).
+mean over trials, with a bar of the 95 % confidence interval of that mean (Student's t over
+the trials); the curves of one panel are drawn a few points apart so that their bars do not
+cover each other. Each policy has the colour and marker of
+:data:`perimeter_defense.plotting.style.POLICY_STYLES`.
 """
 
 from __future__ import annotations
@@ -18,20 +20,20 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.transforms import offset_copy
+from scipy import stats as scipy_stats
 
 from perimeter_defense.errors import PerimeterDefenseError
+from perimeter_defense.experiments.stats import LEVEL
 from perimeter_defense.experiments.tables import POLICY_ORDER, SMALL_SCALE_MAX
 from perimeter_defense.plotting import events_from_result, plot_top_view
+from perimeter_defense.plotting.style import policy_style
 
-#: One colour per policy, the same in every figure.
-POLICY_COLORS = {
-    "gnn": "tab:blue",
-    "gnn-paper": "tab:cyan",
-    "expert": "black",
-    "greedy": "tab:orange",
-    "random": "tab:green",
-    "mlp": "tab:red",
-}
+#: What the error bars of every curve figure show, for captions and axis notes.
+INTERVAL_NOTE = f"bars: {LEVEL:.0%} confidence interval of the mean over trials"
+
+#: Markers of curves that are not policies (amounts of data, numbers of intruders sensed).
+_MARKERS = ("o", "s", "^", "D", "v", "P", "X", "h")
 
 
 def _figure(size: tuple[float, float]) -> Figure:
@@ -52,14 +54,10 @@ def _sort_key(value: Any) -> tuple[int, Any]:
     return (0, value)
 
 
-def curves(
+def _buckets(
     rows: Sequence[dict[str, Any]], x: str, group: str
-) -> dict[Any, tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    """Mean and std of the fraction caught per ``group`` value, as functions of ``x``.
-
-    Shapes:
-        returns ``{group value: (xs (K,), mean (K,), std (K,))}``, xs sorted.
-    """
+) -> dict[Any, list[tuple[Any, np.ndarray]]]:
+    """``{group value: [(x value, fractions caught of its games), ...]}``, both sorted."""
     buckets: dict[Any, dict[Any, list[float]]] = defaultdict(lambda: defaultdict(list))
     for row in rows:
         for name in (x, group):
@@ -68,35 +66,90 @@ def curves(
                     f"result rows lack the field {name!r} this figure plots"
                 )
         buckets[row.get(group)][row[x]].append(_fraction(row))
+    return {
+        key: [(v, np.asarray(buckets[key][v])) for v in sorted(buckets[key])]
+        for key in sorted(buckets, key=_sort_key)
+    }
+
+
+def curves(
+    rows: Sequence[dict[str, Any]], x: str, group: str
+) -> dict[Any, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Mean and std (population, as in the tables) of the fraction caught per ``group`` value,
+    as functions of ``x``.
+
+    Shapes:
+        returns ``{group value: (xs (K,), mean (K,), std (K,))}``, xs sorted.
+    """
+    return {
+        key: (
+            np.asarray([v for v, _ in points], dtype=float),
+            np.array([f.mean() for _, f in points]),
+            np.array([f.std() for _, f in points]),
+        )
+        for key, points in _buckets(rows, x, group).items()
+    }
+
+
+def mean_intervals(
+    rows: Sequence[dict[str, Any]], x: str, group: str, level: float = LEVEL
+) -> dict[Any, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Mean fraction caught per ``group`` value and the half-width of its ``level`` confidence
+    interval (Student's t over the trials; 0 where one trial was played).
+
+    Shapes:
+        returns ``{group value: (xs (K,), mean (K,), half-width (K,))}``, xs sorted.
+    """
     out = {}
-    for key in sorted(buckets, key=_sort_key):
-        xs = sorted(buckets[key])
-        values = [np.asarray(buckets[key][v]) for v in xs]
+    for key, points in _buckets(rows, x, group).items():
+        half = []
+        for _, f in points:
+            n = len(f)
+            t = scipy_stats.t.ppf(0.5 + level / 2, n - 1) if n > 1 else 0.0
+            half.append(t * f.std(ddof=1) / np.sqrt(n) if n > 1 else 0.0)
         out[key] = (
-            np.asarray(xs, dtype=float),
-            np.array([v.mean() for v in values]),
-            np.array([v.std() for v in values]),
+            np.asarray([v for v, _ in points], dtype=float),
+            np.array([f.mean() for _, f in points]),
+            np.asarray(half),
         )
     return out
 
 
-def _draw_curves(ax: Axes, data: dict, label, color=None) -> None:
-    for key, (xs, mean, std) in data.items():
-        c = color(key) if color else None
-        line = ax.plot(xs, mean, marker="o", ms=4, lw=1.5, label=label(key), color=c)[0]
-        ax.fill_between(
-            xs,
-            np.clip(mean - std, 0, 1),
-            np.clip(mean + std, 0, 1),
-            color=line.get_color(),
-            alpha=0.18,
-            lw=0,
+def _draw_curves(ax: Axes, data: dict, label, style=None, legend: bool = True) -> None:
+    """Means joined by lines, each with a vertical bar of its interval; the curves are moved
+    sideways by a few points each, so that bars at one x stay apart while the data keep their
+    x values."""
+    fig = ax.get_figure()
+    for k, (key, (xs, mean, half)) in enumerate(data.items()):
+        kwargs = style(key) if style else {"marker": _MARKERS[k % len(_MARKERS)]}
+        shifted = offset_copy(
+            ax.transData, fig=fig, x=(k - (len(data) - 1) / 2) * 3.5, y=0.0, units="points"
         )
+        line = ax.plot(xs, mean, ms=5, lw=1.4, label=label(key), transform=shifted, **kwargs)[0]
+        ax.vlines(
+            xs,
+            np.clip(mean - half, 0, 1),
+            np.clip(mean + half, 0, 1),
+            color=line.get_color(),
+            lw=1.2,
+            transform=shifted,
+        )
+        ax.update_datalim(np.column_stack([xs, mean]))  # shifted artists do not autoscale
+    ax.autoscale_view()
     ax.set_ylim(-0.02, 1.02)
     ax.set_ylabel("fraction of intruders caught")
     ax.grid(alpha=0.3)
-    if data:
+    if data and legend:
         ax.legend(fontsize=8)
+
+
+def _legend_entries(axes: Sequence[Axes]) -> tuple[list[Any], list[str]]:
+    """Every curve of ``axes`` once, in order of first appearance."""
+    entries: dict[str, Any] = {}
+    for ax in axes:
+        for handle, text in zip(*ax.get_legend_handles_labels()):
+            entries.setdefault(text, handle)
+    return list(entries.values()), list(entries)
 
 
 def _require(rows: Sequence[dict[str, Any]], what: str) -> None:
@@ -111,14 +164,16 @@ def plot_fraction_by_team_size(rows: Sequence[dict[str, Any]], title: str | None
     large = [r for r in rows if int(r["team_size"]) > SMALL_SCALE_MAX]
     scales = [("small scale (N <= 10)", small), ("large scale (N > 10)", large)]
     scales = [(name, part) for name, part in scales if part]
-    fig = _figure((5.2 * len(scales), 4.0))
+    fig = _figure((5.2 * len(scales), 4.4))
     axes = fig.subplots(1, len(scales), squeeze=False)[0]
     for ax, (name, part) in zip(axes, scales):
-        _draw_curves(ax, curves(part, "team_size", "policy"), str, lambda p: POLICY_COLORS.get(p))
+        data = mean_intervals(part, "team_size", "policy")
+        _draw_curves(ax, data, str, policy_style, legend=False)
         ax.set_xlabel("team size N")
         ax.set_title(name)
-    if title:
-        fig.suptitle(title)
+    handles, labels = _legend_entries(axes)
+    fig.legend(handles, labels, loc="outside lower center", ncols=min(8, len(labels)), fontsize=8)
+    fig.suptitle(f"{title}\n{INTERVAL_NOTE}" if title else INTERVAL_NOTE, fontsize=10)
     return fig
 
 
@@ -184,10 +239,10 @@ def plot_sample_efficiency(rows: Sequence[dict[str, Any]], title: str | None = N
     ax = fig.subplots()
     _draw_curves(
         ax,
-        curves(rows, "team_size", "demonstrations"),
+        mean_intervals(rows, "team_size", "demonstrations"),
         lambda d: f"{d:,} training states" if isinstance(d, (int, float)) else str(d),
     )
-    ax.set_xlabel("team size N")
+    ax.set_xlabel(f"team size N ({INTERVAL_NOTE})")
     ax.set_title(title or "sample efficiency")
     return fig
 
@@ -197,8 +252,8 @@ def plot_fraction_by_radius(rows: Sequence[dict[str, Any]], title: str | None = 
     _require(rows, "the fraction caught by radius")
     fig = _figure((5.6, 4.0))
     ax = fig.subplots()
-    _draw_curves(ax, curves(rows, "radius", "policy"), str, lambda p: POLICY_COLORS.get(p))
-    ax.set_xlabel("perimeter radius R (m)")
+    _draw_curves(ax, mean_intervals(rows, "radius", "policy"), str, policy_style)
+    ax.set_xlabel(f"perimeter radius R (m) ({INTERVAL_NOTE})")
     sizes = sorted({int(r["team_size"]) for r in rows})
     ax.set_title(title or f"N = {', '.join(map(str, sizes))}")
     return fig
@@ -210,9 +265,9 @@ def plot_fraction_by_sensed(rows: Sequence[dict[str, Any]], title: str | None = 
     _require(rows, "the fraction caught by intruders sensed")
     fig = _figure((5.6, 4.0))
     ax = fig.subplots()
-    data = curves(rows, "team_size", "n_intruder_features")
+    data = mean_intervals(rows, "team_size", "n_intruder_features")
     _draw_curves(ax, data, lambda k: f"N_A^f = {k}")
-    ax.set_xlabel("team size N")
+    ax.set_xlabel(f"team size N ({INTERVAL_NOTE})")
     policies = sorted({str(r["policy"]) for r in rows}, key=_sort_key)
     ax.set_title(title or f"{', '.join(policies)}: intruders sensed")
     return fig

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import os
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -19,10 +19,6 @@ from matplotlib.figure import Figure
 from perimeter_defense.errors import PerimeterDefenseError
 from perimeter_defense.io import atomic_path
 from perimeter_defense.sim.game import Snapshot
-
-if TYPE_CHECKING:
-    pass
-
 
 PERIMETER_COLOR = "tab:green"
 
@@ -35,6 +31,56 @@ BREACHING_COLOR = "gold"
 CAPTURE_COLOR = "black"
 
 INTRUSION_COLOR = "darkorange"
+
+
+@dataclass(frozen=True)
+class PolicyStyle:
+    """How one policy is drawn in every figure: a colour and a marker of its own."""
+
+    color: str
+    """A matplotlib colour."""
+    marker: str
+    """A matplotlib marker."""
+
+
+#: One colour and marker per registered policy, the same in every figure. The hand-negotiated
+#: variant ``NAME+negotiate`` keeps its policy's colour and marker, dashed with a hollow marker.
+POLICY_STYLES: dict[str, PolicyStyle] = {
+    "expert": PolicyStyle("black", "s"),
+    "gnn": PolicyStyle("tab:blue", "o"),
+    "gnn-paper": PolicyStyle("tab:cyan", "D"),
+    "mlp": PolicyStyle("tab:red", "^"),
+    "mlp-paper": PolicyStyle("tab:pink", "v"),
+    "greedy": PolicyStyle("tab:orange", "P"),
+    "random": PolicyStyle("tab:green", "X"),
+}
+
+#: Colours and markers for policies outside :data:`POLICY_STYLES`, in order of first use.
+_OTHER_STYLES = (
+    PolicyStyle("tab:purple", "h"),
+    PolicyStyle("tab:brown", "*"),
+    PolicyStyle("tab:olive", "p"),
+    PolicyStyle("tab:gray", "<"),
+)
+
+_NEGOTIATE_SUFFIX = "+negotiate"
+
+
+def policy_style(name: str) -> dict[str, object]:
+    """Keyword arguments of ``Axes.plot`` that draw policy ``name`` as every figure does.
+
+    A name outside :data:`POLICY_STYLES` (a checkpoint registered by the user) gets a colour
+    and marker that depend on the name only, so it too looks the same in every figure.
+    """
+    base = name.removesuffix(_NEGOTIATE_SUFFIX)
+    style = POLICY_STYLES.get(base)
+    if style is None:
+        style = _OTHER_STYLES[sum(base.encode()) % len(_OTHER_STYLES)]
+    kwargs: dict[str, object] = {"color": style.color, "marker": style.marker}
+    if name.endswith(_NEGOTIATE_SUFFIX):
+        kwargs.update(linestyle="--", markerfacecolor="white")
+    return kwargs
+
 
 #: Elevations (degrees) of the dome's contour lines drawn in the top view.
 _CONTOUR_ELEVATIONS = (30.0, 60.0)

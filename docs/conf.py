@@ -1,0 +1,49 @@
+"""Sphinx configuration of the documentation site (``make docs``; ``make test`` builds it with
+warnings as errors)."""
+
+from __future__ import annotations
+
+import sys
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10
+    import tomli as tomllib
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "src"))
+
+project = "perimeter-defense"
+author = "perimeter-defense contributors"
+release = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["version"]
+version = release
+copyright = "the perimeter-defense contributors, MIT licence"
+
+extensions = [
+    "myst_parser",
+    "sphinx.ext.autodoc",
+    "sphinx.ext.napoleon",
+    "sphinx.ext.viewcode",
+    "sphinxarg.ext",
+]
+
+source_suffix = {".md": "markdown"}
+root_doc = "index"
+# generated outputs kept in docs/ (study tables, run logs) are data, not pages
+exclude_patterns = ["_build", "results", "mappo", "quadrotor.md"]
+
+myst_enable_extensions = ["colon_fence", "deflist", "dollarmath"]
+myst_heading_anchors = 3
+
+autodoc_member_order = "bysource"
+autodoc_typehints = "description"
+autodoc_default_options = {"members": True, "show-inheritance": True}
+napoleon_google_docstring = True
+napoleon_numpy_docstring = False
+napoleon_custom_sections = [("Shapes", "params_style")]
+
+
+html_theme = "furo"
+html_title = f"perimeter-defense {release}"
+html_static_path: list[str] = []
