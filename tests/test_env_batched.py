@@ -116,8 +116,7 @@ def test_views_and_continuous_actions():
     assert reward.shape == (2,)
     with pytest.raises(PerimeterDefenseError, match="finite"):
         b.step(np.full((2, 4), np.nan))
-    with pytest.raises(PerimeterDefenseError, match="discrete"):
-        b.expert_actions()
+    assert b.expert_actions().shape == (2, 4, 1)  # breaching angles of the expert's pairs
 
 
 def test_expert_actions_catch_intruders():

@@ -16,17 +16,36 @@ entry              length          content
 ``action_mask``    ``N_A^f + 1``   discrete only: the usable actions (hold last)
 =================  ==============  ===============================================
 
+An intruder that is an agent (``agents="intruders"`` or ``"both"``) observes, in this order:
+
+===================  ==========  ====================================================
+entry                length      content
+===================  ==========  ====================================================
+``position``         1           its own ``r / R``
+``defenders``        ``3 K``     per nearest alive defender ``[wrap(psi_D - psi_A),
+                                 phi_D, d / R]`` (``d``: 3-D distance), nearest first
+``defender_mask``    ``K``       1 where the slot holds a defender
+``action_mask``      ``A``       discrete only: all ones (every breaching point is legal)
+===================  ==========  ====================================================
+
+``K`` is ``intruder_observed_defenders`` and ``A`` is ``intruder_actions``.
+
 :func:`flat_layout` gives the slice of each entry; the action mask is the last ``N_A^f + 1``
 entries, so a masked policy can read it back from the vector as well as from ``infos``.
 """
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
-from perimeter_defense.sim.perception import Observation, PerceptionConfig
+from perimeter_defense.sim.perception import PerceptionConfig
 
 OBSERVATION_TYPES = ("dict", "flat")
+
+#: Either perception: ``sim.perception.Observation`` or the environments' ``kernels.Perception``.
+Perceived = Any
 
 
 def entry_shapes(perception: PerceptionConfig, discrete: bool) -> dict[str, tuple[int, ...]]:
@@ -72,7 +91,7 @@ def flat_bounds(perception: PerceptionConfig, discrete: bool) -> tuple[np.ndarra
     return low, high
 
 
-def observation_arrays(obs: Observation, discrete: bool) -> dict[str, np.ndarray]:
+def observation_arrays(obs: Perceived, discrete: bool) -> dict[str, np.ndarray]:
     """``Dict`` entries of every defender: arrays ``(B, N, ...)``; ``float32`` and ``int8``."""
     features = obs.intruder_features.astype(np.float32)
     np.clip(features[..., 0], -np.pi, np.pi, out=features[..., 0])
@@ -88,7 +107,7 @@ def observation_arrays(obs: Observation, discrete: bool) -> dict[str, np.ndarray
     return out
 
 
-def action_mask(obs: Observation) -> np.ndarray:
+def action_mask(obs: Perceived) -> np.ndarray:
     """``(B, N, N_A^f + 1)`` bool: slots that hold an intruder, and hold (always allowed)."""
     mask = obs.candidate_mask
     hold = np.ones(mask.shape[:-1] + (1,), dtype=bool)
@@ -101,6 +120,115 @@ def flatten(arrays: dict[str, np.ndarray]) -> np.ndarray:
     return np.concatenate(parts, axis=-1, dtype=np.float32)
 
 
-def neighbour_indices(obs: Observation) -> np.ndarray:
+def neighbour_indices(obs: Perceived) -> np.ndarray:
     """``(B, N, N_D^f)`` int64 index of each communication neighbour, ``-1`` padded."""
     return np.where(obs.neighbour_mask, obs.neighbours, -1).astype(np.int64)
+
+
+def intruder_entry_shapes(
+    n_defenders_seen: int, n_actions: int, discrete: bool
+) -> dict[str, tuple[int, ...]]:
+    """Shape of each ``Dict`` entry of one intruder's observation, in flat-layout order."""
+    shapes: dict[str, tuple[int, ...]] = {
+        "position": (1,),
+        "defenders": (n_defenders_seen, 3),
+        "defender_mask": (n_defenders_seen,),
+    }
+    if discrete:
+        shapes["action_mask"] = (n_actions,)
+    return shapes
+
+
+def intruder_flat_bounds(
+    n_defenders_seen: int, n_actions: int, discrete: bool
+) -> tuple[np.ndarray, np.ndarray]:
+    """``low`` and ``high`` of an intruder's flat ``Box``."""
+    shapes = intruder_entry_shapes(n_defenders_seen, n_actions, discrete)
+    size = sum(int(np.prod(s)) for s in shapes.values())
+    low = np.zeros(size, dtype=np.float32)
+    high = np.ones(size, dtype=np.float32)
+    high[0] = np.inf
+    part = slice(1, 1 + 3 * n_defenders_seen)
+    low[part] = np.tile(np.array([-np.pi, 0.0, 0.0], dtype=np.float32), n_defenders_seen)
+    high[part] = np.tile(np.array([np.pi, np.pi / 2, np.inf], dtype=np.float32), n_defenders_seen)
+    return low, high
+
+
+def intruder_arrays(
+    defenders: np.ndarray,
+    intruders: np.ndarray,
+    radius: float,
+    defender_alive: np.ndarray,
+    intruder_alive: np.ndarray,
+    n_defenders_seen: int,
+    n_actions: int,
+    discrete: bool,
+) -> dict[str, np.ndarray]:
+    """``Dict`` entries of every intruder (see the module docstring): arrays ``(B, M, ...)``.
+
+    A captured or arrived intruder sees nothing (zeros).
+    """
+    b, m = intruder_alive.shape
+    n = defenders.shape[1]
+    k = n_defenders_seen
+    psi_a = np.arctan2(intruders[..., 1], intruders[..., 0])
+    rho = np.hypot(intruders[..., 0], intruders[..., 1]) / radius
+    cos_phi = np.cos(defenders[..., 1])
+    xyz = radius * np.stack(
+        [
+            cos_phi * np.cos(defenders[..., 0]),
+            cos_phi * np.sin(defenders[..., 0]),
+            np.sin(defenders[..., 1]),
+        ],
+        axis=-1,
+    )
+    offset = xyz[:, None, :, :2] - intruders[:, :, None, :]  # (B, M, N, 2)
+    dist = np.sqrt((offset**2).sum(-1) + xyz[:, None, :, 2] ** 2)
+    pair = intruder_alive[:, :, None] & defender_alive[:, None, :]
+    dist = np.where(pair, dist, np.inf)
+    seen = np.zeros((b, m, k, 3), dtype=np.float32)
+    mask = np.zeros((b, m, k), dtype=np.int8)
+    kk = min(k, n)
+    if kk > 0:
+        nearest = np.argsort(dist, axis=-1, kind="stable")[..., :kk]
+        valid = np.take_along_axis(dist, nearest, -1) < np.inf
+        bi = np.arange(b)[:, None, None]
+        rel = np.pi - np.mod(np.pi - (defenders[..., 0][bi, nearest] - psi_a[..., None]), 2 * np.pi)
+        slot = np.stack(
+            [
+                rel,
+                defenders[..., 1][bi, nearest],
+                np.take_along_axis(dist, nearest, -1) / radius,
+            ],
+            axis=-1,
+        )
+        seen[:, :, :kk] = np.where(valid[..., None], slot, 0.0)
+        mask[:, :, :kk] = valid
+    out: dict[str, np.ndarray] = {
+        "position": np.where(intruder_alive, rho, 0.0)[..., None].astype(np.float32),
+        "defenders": seen,
+        "defender_mask": mask,
+    }
+    if discrete:
+        out["action_mask"] = np.ones((b, m, n_actions), dtype=np.int8)
+    return out
+
+
+def intruder_headings(
+    intruders: np.ndarray, radius: float, actions: np.ndarray, n_actions: int, discrete: bool
+) -> np.ndarray:
+    """``(B, M)`` absolute azimuth of the breaching point each intruder's action names.
+
+    Discrete action ``k`` of ``A``: the point at ``psi_A + (2 k / (A - 1) - 1) arccos(R / r)``,
+    evenly spread over the arc the intruder reaches in a straight line (``A = 1``: straight
+    at the dome). Continuous: the breaching angle relative to the intruder's own azimuth.
+    """
+    psi_a = np.arctan2(intruders[..., 1], intruders[..., 0])
+    if discrete:
+        rho = np.maximum(np.hypot(intruders[..., 0], intruders[..., 1]) / radius, 1.0)
+        half = np.arccos(1.0 / rho)
+        frac = 2.0 * actions / max(n_actions - 1, 1) - 1.0 if n_actions > 1 else 0.0 * actions
+        offset = frac * half
+    else:
+        offset = actions
+    return np.pi - np.mod(np.pi - (psi_a + offset), 2 * np.pi)

@@ -17,6 +17,9 @@ from perimeter_defense.sim.scenarios import SCENARIOS, ScenarioConfig
 
 ACTION_TYPES = ("discrete", "continuous")
 RENDER_MODES = ("rgb_array", "human")
+#: Who learns: the defenders (the intruders play their strategy, the paper's equilibrium
+#: one by default), the intruders (the defenders hold unless driven from outside), or both.
+AGENT_MODES = ("defenders", "intruders", "both")
 
 _GAME_FIELDS = tuple(f.name for f in fields(GameConfig))
 _PERCEPTION_FIELDS = tuple(f.name for f in fields(PerceptionConfig))
@@ -36,6 +39,10 @@ OPTIONS = sorted(
         "game_config",
         "perception_config",
         "preset",
+        "agents",
+        "intruder_actions",
+        "intruder_observed_defenders",
+        "render_game",
     )
     + _GAME_FIELDS
     + _PERCEPTION_FIELDS
@@ -59,10 +66,27 @@ class EnvOptions:
     intrusion_penalty: float
     render_mode: str | None
     max_cycles: int | None
+    agents: str = "defenders"
+    """Who the agents are: ``defenders``, ``intruders`` or ``both`` (``AGENT_MODES``)."""
+    intruder_actions: int = 9
+    """Discrete intruder actions: breaching points evenly spread over the reachable arc."""
+    intruder_observed_defenders: int = 5
+    """Nearest alive defenders in an intruder's observation."""
+    render_game: int = 0
+    """The game of a batch that ``render`` draws."""
 
     @property
     def discrete(self) -> bool:
         return self.action_type == "discrete"
+
+    @property
+    def groups(self) -> tuple[str, ...]:
+        """The agent groups, ``defender`` and/or ``intruder``, in that order."""
+        return {
+            "defenders": ("defender",),
+            "intruders": ("intruder",),
+            "both": ("defender", "intruder"),
+        }[self.agents]
 
 
 def parse_options(
@@ -80,6 +104,10 @@ def parse_options(
     game_config: GameConfig | None = None,
     perception_config: PerceptionConfig | None = None,
     preset: str | None = None,
+    agents: str = "defenders",
+    intruder_actions: int = 9,
+    intruder_observed_defenders: int = 5,
+    render_game: int = 0,
     **kwargs: Any,
 ) -> EnvOptions:
     """Check the options of environment ``name``; anything unknown raises.
@@ -135,6 +163,14 @@ def parse_options(
         )
     if max_cycles is not None:
         count("max_cycles", max_cycles)
+    if agents not in AGENT_MODES:
+        raise PerimeterDefenseError(
+            f"unknown agents {agents!r}; choose one of {', '.join(AGENT_MODES)}"
+        )
+    if count("intruder_actions", intruder_actions) < 1:
+        raise PerimeterDefenseError("intruder_actions must be at least 1")
+    count("intruder_observed_defenders", intruder_observed_defenders)
+    count("render_game", render_game)
     return EnvOptions(
         n_defenders=n_defenders,
         n_intruders=n_intruders,
@@ -148,6 +184,10 @@ def parse_options(
         intrusion_penalty=float(intrusion_penalty),
         render_mode=render_mode,
         max_cycles=None if max_cycles is None else int(max_cycles),
+        agents=agents,
+        intruder_actions=int(intruder_actions),
+        intruder_observed_defenders=int(intruder_observed_defenders),
+        render_game=int(render_game),
     )
 
 

@@ -1,9 +1,18 @@
 """A PettingZoo ``ParallelEnv`` of the N-vs-M game, for multi-agent learning stacks.
 
-The environment wraps the batched :class:`~perimeter_defense.sim.game.Game` with one game
-(``B = 1``); the batched game stays the fast path for data generation and evaluation. The
-defenders are the agents, ``defender_0 ... defender_{N-1}``; the intruders follow their
-strategy from :class:`~perimeter_defense.sim.game.GameConfig`.
+The environment is a view of :class:`~perimeter_defense.env.batched.BatchedEnv` with one game
+(``B = 1``): actions, rewards, terminations and observations are the batched engine's, turned
+into per-agent dictionaries. By default the defenders are the agents,
+``defender_0 ... defender_{N-1}``, and the intruders follow their strategy from
+:class:`~perimeter_defense.sim.game.GameConfig`. ``agents="intruders"`` makes the intruders
+the agents, ``intruder_0 ... intruder_{M-1}`` (the defenders then play ``defender_policy``,
+the expert by default); ``agents="both"`` makes both teams agents (self-play). An intruder
+acts by naming its breaching point: ``Discrete(intruder_actions)`` points evenly spread over
+the arc it reaches in a straight line, or ``Box(-pi, pi, (1,))`` a breaching angle relative
+to its own azimuth; it observes its ``r / R`` and its nearest defenders
+(:mod:`perimeter_defense.env.layout`). Its reward is minus the defenders' team reward; it
+terminates when captured or when it reaches the dome. A live intruder missing from
+``actions`` runs to the middle breaching point (straight at the dome).
 
 Actions:
     ``action_type="discrete"`` (default): ``Discrete(N_A^f + 1)``. Action ``k < N_A^f`` chases
@@ -73,29 +82,26 @@ import numpy as np
 from pettingzoo import ParallelEnv
 from pettingzoo.utils import parallel_to_aec
 
+from perimeter_defense.env.batched import BatchedEnv, top_view_frame
 from perimeter_defense.env.layout import (
     entry_shapes,
     flat_bounds,
     flat_layout,
-    flatten,
-    neighbour_indices,
-    observation_arrays,
+    intruder_flat_bounds,
 )
-from perimeter_defense.env.options import RENDER_MODES, parse_options
+from perimeter_defense.env.options import RENDER_MODES
 from perimeter_defense.errors import PerimeterDefenseError
-from perimeter_defense.policies.expert import ExpertPolicy
-from perimeter_defense.sim.game import CAPTURED, INTRUDED, Game, GameConfig, apply_overrides
-from perimeter_defense.sim.geometry import wrap_angle
-from perimeter_defense.sim.perception import Observation, PerceptionConfig
-from perimeter_defense.sim.scenarios import Scenario, ScenarioConfig, sample_scenario
-from perimeter_defense.sim.solver import solve_pairs
+from perimeter_defense.policies.base import Policy
+from perimeter_defense.sim.game import Game, GameConfig
+from perimeter_defense.sim.perception import PerceptionConfig
+from perimeter_defense.sim.scenarios import Scenario, ScenarioConfig
 
 
 class PerimeterDefenseEnv(ParallelEnv):
-    """The N-vs-M perimeter-defense game with the defenders as PettingZoo agents.
+    """The N-vs-M perimeter-defense game with the defenders (or intruders) as PettingZoo agents.
 
     Args:
-        n_defenders: N, the number of agents.
+        n_defenders: N.
         n_intruders: M (default: N).
         scenario: scenario family name (``paper`` or ``annulus``) or a :class:`ScenarioConfig`
             (default: the preset's, ``paper`` without one).
@@ -107,6 +113,11 @@ class PerimeterDefenseEnv(ParallelEnv):
         intrusion_penalty: team penalty per intrusion.
         render_mode: ``None``, ``rgb_array`` or ``human``.
         max_cycles: truncate after this many environment steps (default: only ``t_max``).
+        agents: ``defenders`` (default), ``intruders`` or ``both``.
+        defender_policy: registered policy name (or a ``Policy``) the defenders play when
+            they are not agents (default ``expert``).
+        intruder_actions: discrete intruder actions (breaching points over the reachable arc).
+        intruder_observed_defenders: nearest defenders in an intruder's observation.
         game_config: rules; single fields may also be given by name (``dt=...``).
         perception_config: sensing; single fields may also be given by name (``hops=...``).
         **kwargs: fields of :class:`GameConfig`, :class:`PerceptionConfig` and
@@ -134,11 +145,19 @@ class PerimeterDefenseEnv(ParallelEnv):
         max_cycles: int | None = None,
         game_config: GameConfig | None = None,
         perception_config: PerceptionConfig | None = None,
+        defender_policy: str | Policy = "expert",
         **kwargs: Any,
     ) -> None:
         super().__init__()
-        options = parse_options(
-            self.metadata["name"],
+        if render_mode is not None and render_mode not in RENDER_MODES:
+            raise PerimeterDefenseError(
+                f"unknown render_mode {render_mode!r}; choose one of {', '.join(RENDER_MODES)}"
+            )
+        if kwargs.get("render_game", 0) != 0:
+            raise PerimeterDefenseError("a PettingZoo environment holds one game: render_game 0")
+        self.engine = BatchedEnv(
+            1,
+            defender_policy=defender_policy,
             n_defenders=n_defenders,
             n_intruders=n_intruders,
             scenario=scenario,
@@ -147,12 +166,13 @@ class PerimeterDefenseEnv(ParallelEnv):
             observation_type=observation_type,
             capture_reward=capture_reward,
             intrusion_penalty=intrusion_penalty,
-            render_mode=render_mode,
+            render_mode=None if render_mode == "human" else render_mode,
             max_cycles=max_cycles,
             game_config=game_config,
             perception_config=perception_config,
             **kwargs,
         )
+        options = self.engine.options
         self.options = options
         self.n_defenders = options.n_defenders
         self.n_intruders = options.n_intruders
@@ -164,16 +184,21 @@ class PerimeterDefenseEnv(ParallelEnv):
         self.observation_type = options.observation_type
         self.capture_reward = options.capture_reward
         self.intrusion_penalty = options.intrusion_penalty
-        self.render_mode = options.render_mode
+        self.render_mode = render_mode
         self.max_cycles = options.max_cycles
+        self.groups = options.groups
 
-        self.possible_agents = [f"defender_{i}" for i in range(self.n_defenders)]
+        names: list[str] = []
+        self._member: dict[str, tuple[str, int]] = {}
+        for group, size in (("defender", self.n_defenders), ("intruder", self.n_intruders)):
+            if group in self.groups:
+                for i in range(size):
+                    names.append(f"{group}_{i}")
+                    self._member[names[-1]] = (group, i)
+        self.possible_agents = names
         self.agents: list[str] = []
-        self._index = {name: i for i, name in enumerate(self.possible_agents)}
-        self._rng: np.random.Generator | None = None
-        self._game: Game | None = None
-        self._targets = np.full(self.n_defenders, -1, dtype=np.int64)
-        self._cycles = 0
+        self._index = {name: i for name, (_, i) in self._member.items()}
+        self._started = False
         self._window: Any = None
         self._warned_display = False
         # one space object per agent, so seeding an agent's space sticks
@@ -186,11 +211,28 @@ class PerimeterDefenseEnv(ParallelEnv):
         """``Dict`` (or flat ``Box``) observation space of ``agent``, the same object each call."""
         self._check_agent(agent)
         if agent not in self._observation_spaces:
-            self._observation_spaces[agent] = self._make_observation_space()
+            self._observation_spaces[agent] = self._make_observation_space(self._member[agent][0])
         return self._observation_spaces[agent]
 
-    def _make_observation_space(self) -> gymnasium.Space:
+    def _make_observation_space(self, group: str) -> gymnasium.Space:
         discrete = self.action_type == "discrete"
+        if group == "intruder":
+            k = self.options.intruder_observed_defenders
+            low, high = intruder_flat_bounds(k, self.engine.intruder_n_actions, discrete)
+            if self.observation_type == "flat":
+                return gymnasium.spaces.Box(low, high, dtype=np.float32)
+            box: dict[str, gymnasium.Space] = {
+                "position": gymnasium.spaces.Box(0.0, np.inf, (1,), dtype=np.float32),
+                "defenders": gymnasium.spaces.Box(
+                    low[1 : 1 + 3 * k].reshape(k, 3),
+                    high[1 : 1 + 3 * k].reshape(k, 3),
+                    dtype=np.float32,
+                ),
+            }
+            for name, shape in self.engine.intruder_shapes().items():
+                if name not in box:
+                    box[name] = gymnasium.spaces.MultiBinary(shape[0])
+            return gymnasium.spaces.Dict({n: box[n] for n in self.engine.intruder_shapes()})
         if self.observation_type == "flat":
             low, high = flat_bounds(self.perception_config, discrete)
             return gymnasium.spaces.Box(low, high, dtype=np.float32)
@@ -209,20 +251,24 @@ class PerimeterDefenseEnv(ParallelEnv):
 
     @property
     def flat_layout(self) -> dict[str, slice]:
-        """Slice of each entry in a ``flat`` observation (:mod:`perimeter_defense.env.layout`)."""
+        """Slice of each entry in a defender's ``flat`` observation (:mod:`~.layout`)."""
         return flat_layout(self.perception_config, self.action_type == "discrete")
 
     def action_space(self, agent: str) -> gymnasium.Space:
-        """``Discrete(N_A^f + 1)`` or ``Box(-pi, pi, (1,))`` (the same object at every call)."""
+        """Defenders: ``Discrete(N_A^f + 1)``; intruders: ``Discrete(intruder_actions)``; or
+        ``Box(-pi, pi, (1,))`` for both (the same object at every call)."""
         self._check_agent(agent)
         if agent not in self._action_spaces:
-            self._action_spaces[agent] = self._make_action_space()
+            group = self._member[agent][0]
+            if self.action_type == "discrete":
+                count = (
+                    self.hold_action + 1 if group == "defender" else self.engine.intruder_n_actions
+                )
+                space: gymnasium.Space = gymnasium.spaces.Discrete(count)
+            else:
+                space = gymnasium.spaces.Box(-np.pi, np.pi, (1,), dtype=np.float32)
+            self._action_spaces[agent] = space
         return self._action_spaces[agent]
-
-    def _make_action_space(self) -> gymnasium.Space:
-        if self.action_type == "discrete":
-            return gymnasium.spaces.Discrete(self.perception_config.n_intruder_features + 1)
-        return gymnasium.spaces.Box(-np.pi, np.pi, (1,), dtype=np.float32)
 
     @property
     def hold_action(self) -> int:
@@ -240,7 +286,7 @@ class PerimeterDefenseEnv(ParallelEnv):
     # -- episode --------------------------------------------------------------------------
     def reset(
         self, seed: int | None = None, options: dict | None = None
-    ) -> tuple[dict[str, dict], dict[str, dict]]:
+    ) -> tuple[dict[str, Any], dict[str, dict]]:
         """Start a new game.
 
         Args:
@@ -254,31 +300,10 @@ class PerimeterDefenseEnv(ParallelEnv):
         given = options.pop("scenario", None)
         if options:
             warnings.warn(f"reset ignores unknown option(s) {sorted(options)}", stacklevel=2)
-        if seed is not None:
-            if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-                raise PerimeterDefenseError(f"seed must be a non-negative integer; got {seed!r}")
-            self._rng = np.random.default_rng(int(seed))
-            scenario_seed = int(seed)
-        else:
-            if self._rng is None:
-                self._rng = np.random.default_rng()
-            scenario_seed = int(self._rng.integers(2**31 - 1))
-        config = self.game_config
-        if given is not None:
-            scenario = self._check_scenario(given)
-            if scenario.overrides:
-                config = apply_overrides(config, scenario.overrides)
-        else:
-            scenario = sample_scenario(
-                self.n_defenders,
-                self.n_intruders,
-                seed=scenario_seed,
-                config=self.scenario_config,
-                radius=self.radius,
-            )
-        self._game = Game(scenario, config, self.perception_config)
-        self._targets = np.full(self.n_defenders, -1, dtype=np.int64)
-        self._cycles = 0
+        if given is not None and not (isinstance(given, Scenario) and given.games == 1):
+            raise PerimeterDefenseError("options['scenario'] must be a Scenario holding one game")
+        self.engine.reset(seed=seed, scenario=given)
+        self._started = True
         self.agents = self.possible_agents[:]
         observations = self._observations(self.agents)
         infos = {a: self._info(a) for a in self.agents}
@@ -289,115 +314,101 @@ class PerimeterDefenseEnv(ParallelEnv):
     def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
         """Advance the game by one decision step; ``actions`` maps live agents to actions.
 
-        A live agent missing from ``actions`` holds (discrete) or heads down to the base point
-        below it (continuous, ``theta = 0``). Actions for agents that already left are ignored.
+        A live defender missing from ``actions`` holds (discrete) or heads down to the base
+        point below it (continuous, ``theta = 0``); a live intruder missing from them runs
+        straight at the dome. Actions for agents that already left are ignored.
         """
-        game = self._require_game()
-        unknown = [a for a in actions if a not in self._index]
+        self._require_game()
+        unknown = [a for a in actions if a not in self._member]
         if unknown:
             raise PerimeterDefenseError(f"unknown agent(s) {unknown}; agents are {self.agents}")
         acting = self.agents[:]
-        n = self.n_defenders
-        before_captures, before_intrusions = self._tally()
-        if self.action_type == "discrete":
-            obs = game.observation()
-            targets = np.full(n, -1, dtype=np.int64)
-            for agent in acting:
-                if agent in actions:
-                    i = self._index[agent]
-                    targets[i] = self._slot_target(obs, i, actions[agent])
-            self._targets = targets
-            self._advance(lambda: game.step(targets[None]))
-        else:
-            azimuth = game.defenders[0, :, 0].copy()
-            for agent in acting:
-                if agent in actions:
-                    i = self._index[agent]
-                    azimuth[i] += self._heading(actions[agent])
-            self._targets = np.full(n, -1, dtype=np.int64)
-            self._advance(lambda: self._heading_step(wrap_angle(azimuth)))
-        self._cycles += 1
-        captures, intrusions = self._tally()
-        reward = self.capture_reward * (captures - before_captures) - self.intrusion_penalty * (
-            intrusions - before_intrusions
-        )
-
-        over = bool(game.done[0])
-        no_intruders = not game.intruder_alive[0].any()
-        out_of_time = over or (self.max_cycles is not None and self._cycles >= self.max_cycles)
-        observations = self._observations(acting)
-        rewards = {a: float(reward) for a in acting}
-        terminations: dict[str, bool] = {}
-        truncations: dict[str, bool] = {}
+        engine = self.engine
+        discrete = self.action_type == "discrete"
+        batch: dict[str, np.ndarray] = {}
+        if "defender" in self.groups:
+            batch["defender"] = (
+                np.full((1, self.n_defenders), self.hold_action, dtype=np.int64)
+                if discrete
+                else np.zeros((1, self.n_defenders))
+            )
+        if "intruder" in self.groups:
+            batch["intruder"] = (
+                np.full((1, self.n_intruders), (engine.intruder_n_actions - 1) // 2, np.int64)
+                if discrete
+                else np.zeros((1, self.n_intruders))
+            )
         for agent in acting:
-            captured = not game.defender_alive[0, self._index[agent]]
-            terminations[agent] = captured or no_intruders
-            truncations[agent] = not terminations[agent] and out_of_time
+            if agent in actions:
+                group, i = self._member[agent]
+                batch[group][0, i] = self._action(group, actions[agent])
+        _, reward, terminated, truncated = engine.step(
+            batch if len(self.groups) > 1 else batch[self.groups[0]]
+        )
+        rewards_by_group = reward if isinstance(reward, dict) else {self.groups[0]: reward}
+        game = engine.game
+        over, cut = bool(terminated[0]), bool(truncated[0])
+        observations = self._observations(acting)
+        rewards, terminations, truncations = {}, {}, {}
+        for agent in acting:
+            group, i = self._member[agent]
+            rewards[agent] = float(rewards_by_group[group][0])
+            alive = game.defender_alive if group == "defender" else game.intruder_alive
+            terminations[agent] = over or not bool(alive[0, i])
+            truncations[agent] = not terminations[agent] and cut
         infos = {a: self._info(a) for a in acting}
         self.agents = [a for a in acting if not (terminations[a] or truncations[a])]
         if self.render_mode == "human":
             self.render()
         return observations, rewards, terminations, truncations, infos
 
-    def _advance(self, one_step) -> None:
-        # up to replan_every game steps, cut short by any event, as game.play replans
-        game = self._require_game()
-        for _ in range(self.game_config.replan_every):
-            if game.done[0]:
-                break
-            if bool(one_step()[0]):
-                break
-
-    def _heading_step(self, azimuth: np.ndarray) -> np.ndarray:
-        game = self._require_game()
-        hold = np.full((1, self.n_defenders), -1, dtype=np.int64)
-        return game.step(hold, headings=azimuth[None])
+    def _action(self, group: str, action: Any) -> Any:
+        if self.action_type == "discrete":
+            top = self.hold_action if group == "defender" else self.engine.intruder_n_actions - 1
+            value = np.asarray(action)
+            if value.size != 1 or not np.issubdtype(value.dtype, np.integer):
+                raise PerimeterDefenseError(
+                    f"a discrete action must be one integer; got {action!r}"
+                )
+            k = int(value.reshape(()))
+            if not 0 <= k <= top:
+                raise PerimeterDefenseError(f"discrete action must lie in [0, {top}]; got {k}")
+            return k
+        value = np.asarray(action, dtype=float).reshape(-1)
+        if value.size != 1 or not np.isfinite(value[0]):
+            raise PerimeterDefenseError(
+                f"a continuous action must be one finite angle; got {action!r}"
+            )
+        return float(value[0])
 
     # -- the expert oracle ----------------------------------------------------------------
     def expert_targets(self) -> dict[str, int]:
-        """Intruder index the centralised expert assigns to each live agent (``-1``: none)."""
-        game = self._require_game()
-        targets = ExpertPolicy().act(game)[0]
-        return {a: int(targets[self._index[a]]) for a in self.agents}
+        """Intruder index the centralised expert assigns to each live defender (``-1``: none)."""
+        self._require_game()
+        targets = self.engine.expert_targets()[0]
+        return {a: int(targets[self._index[a]]) for a in self._live_defenders()}
 
     def expert_actions(self) -> dict[str, Any]:
-        """The expert's action for each live agent, for imitation learning.
+        """The expert's action for each live defender, for imitation learning.
 
         Discrete: the slot holding the agent's expert target, or hold when it has none or
         the target is not among its candidates. Continuous: the breaching angle of the pair
         (agent, expert target) relative to the agent's azimuth, ``0`` without a target.
         """
-        game = self._require_game()
-        targets = self.expert_targets()
-        actions: dict[str, Any] = {}
+        self._require_game()
+        actions = self.engine.expert_actions()[0]
         if self.action_type == "discrete":
-            candidates = game.observation().candidates[0]
-            for agent, j in targets.items():
-                slots = np.flatnonzero(candidates[self._index[agent]] == j)
-                actions[agent] = int(slots[0]) if j >= 0 and len(slots) else self.hold_action
-            return actions
-        for agent, j in targets.items():
-            theta = 0.0
-            if j >= 0:
-                i = self._index[agent]
-                azimuth, _ = solve_pairs(
-                    game.defenders[0, i],
-                    game.intruders[0, j],
-                    game.radius,
-                    game.config.speed_ratio,
-                    validate=False,
-                )
-                theta = float(wrap_angle(azimuth - game.defenders[0, i, 0]))
-            actions[agent] = np.array([theta], dtype=np.float32)
-        return actions
+            return {a: int(actions[self._index[a]]) for a in self._live_defenders()}
+        return {a: actions[self._index[a]].copy() for a in self._live_defenders()}
+
+    def _live_defenders(self) -> list[str]:
+        return [a for a in self.agents if self._member[a][0] == "defender"]
 
     # -- views ----------------------------------------------------------------------------
     def state(self) -> np.ndarray:
         """Global state, see :attr:`state_space`."""
-        game = self._require_game()
-        d = np.concatenate([game.defenders[0], game.defender_alive[0, :, None]], axis=-1)
-        a = np.concatenate([game.intruders[0], game.intruder_alive[0, :, None]], axis=-1)
-        return np.concatenate([d.ravel(), a.ravel()]).astype(np.float32)
+        self._require_game()
+        return self.engine.state()[0]
 
     @property
     def game(self) -> Game:
@@ -413,7 +424,13 @@ class PerimeterDefenseEnv(ParallelEnv):
         if self.render_mode is None:
             warnings.warn("render() called without a render_mode", stacklevel=2)
             return None
-        frame = self._frame()
+        self._require_game()
+        engine = self.engine
+        frame = top_view_frame(
+            engine.snapshot(0),
+            engine.game.radius,
+            self.scenario_config.arena_half_width * engine.game.radius,
+        )
         if self.render_mode == "rgb_array":
             return frame
         self._show(frame)
@@ -428,85 +445,58 @@ class PerimeterDefenseEnv(ParallelEnv):
 
     # -- helpers --------------------------------------------------------------------------
     def _check_agent(self, agent: str) -> None:
-        if agent not in self._index:
+        if agent not in self._member:
             raise PerimeterDefenseError(
-                f"unknown agent {agent!r}; agents are defender_0 .. defender_{self.n_defenders - 1}"
+                f"unknown agent {agent!r}; agents are {', '.join(self.possible_agents)}"
             )
 
     def _require_game(self) -> Game:
-        if self._game is None:
+        if not self._started:
             raise PerimeterDefenseError("call reset() before using the environment")
-        return self._game
-
-    def _check_scenario(self, scenario: object) -> Scenario:
-        if not isinstance(scenario, Scenario) or scenario.games != 1:
-            raise PerimeterDefenseError("options['scenario'] must be a Scenario holding one game")
-        if (scenario.n_defenders, scenario.n_intruders) != (self.n_defenders, self.n_intruders):
-            raise PerimeterDefenseError(
-                f"scenario has {scenario.n_defenders} vs {scenario.n_intruders} agents; the "
-                f"environment was built for {self.n_defenders} vs {self.n_intruders}"
-            )
-        return scenario
-
-    def _tally(self) -> tuple[int, int]:
-        outcome = self._require_game().outcome[0]
-        return int((outcome == CAPTURED).sum()), int((outcome == INTRUDED).sum())
-
-    def _slot_target(self, obs: Observation, i: int, action: Any) -> int:
-        fa = self.perception_config.n_intruder_features
-        value = np.asarray(action)
-        if value.size != 1 or not np.issubdtype(value.dtype, np.integer):
-            raise PerimeterDefenseError(f"a discrete action must be one integer; got {action!r}")
-        k = int(value.reshape(()))
-        if not 0 <= k <= fa:
-            raise PerimeterDefenseError(f"discrete action must lie in [0, {fa}]; got {k}")
-        return int(obs.candidates[0, i, k]) if k < fa else -1
-
-    def _heading(self, action: Any) -> float:
-        value = np.asarray(action, dtype=float).reshape(-1)
-        if value.size != 1 or not np.isfinite(value[0]):
-            raise PerimeterDefenseError(
-                f"a continuous action must be one finite angle; got {action!r}"
-            )
-        return float(value[0])
+        return self.engine.game
 
     def _observations(self, agents: list[str]) -> dict[str, Any]:
-        arrays = observation_arrays(
-            self._require_game().observation(), self.action_type == "discrete"
-        )
-        if self.observation_type == "flat":
-            flat = flatten(arrays)[0]
-            return {agent: flat[self._index[agent]] for agent in agents}
-        return {
-            agent: {name: value[0, self._index[agent]] for name, value in arrays.items()}
-            for agent in agents
-        }
+        out: dict[str, Any] = {}
+        for group in self.groups:
+            arrays = self.engine.group_observation(group)
+            for agent in agents:
+                g, i = self._member[agent]
+                if g != group:
+                    continue
+                if self.observation_type == "flat":
+                    out[agent] = arrays["observation"][0, i]
+                else:
+                    # masks as int8, the dtype gymnasium's MultiBinary samples with
+                    out[agent] = {
+                        name: arrays[name][0, i].astype(np.int8)
+                        if name == "action_mask"
+                        else arrays[name][0, i]
+                        for name in self._dict_entries(group)
+                    }
+        return out
+
+    def _dict_entries(self, group: str) -> tuple[str, ...]:
+        discrete = self.action_type == "discrete"
+        if group == "intruder":
+            return tuple(self.engine.intruder_shapes())
+        return tuple(entry_shapes(self.perception_config, discrete))
 
     def _info(self, agent: str) -> dict[str, Any]:
         """Numbers and fixed-shape arrays only, so wrappers can stack them into tensors."""
-        game = self._require_game()
-        i = self._index[agent]
-        obs = game.observation()
-        info: dict[str, Any] = {
-            "neighbours": neighbour_indices(obs)[0, i],
-            "target": int(self._targets[i]),
-            "time": float(game.time[0]),
-        }
-        if self.observation_type == "flat" and self.action_type == "discrete":
-            info["action_mask"] = np.append(obs.candidate_mask[0, i], True).astype(np.int8)
+        engine = self.engine
+        group, i = self._member[agent]
+        info: dict[str, Any] = {"time": float(engine.game.time[0])}
+        flat_discrete = self.observation_type == "flat" and self.action_type == "discrete"
+        if group == "defender":
+            info["neighbours"] = engine.perception().neighbours[0, i].copy()
+            info["target"] = int(engine.targets[0, i])
+            if flat_discrete:
+                info["action_mask"] = np.append(
+                    engine.perception().candidate_mask[0, i], True
+                ).astype(np.int8)
+        elif flat_discrete:
+            info["action_mask"] = np.ones(engine.intruder_n_actions, dtype=np.int8)
         return info
-
-    def _frame(self) -> np.ndarray:
-        from perimeter_defense.plotting import plot_top_view
-
-        game = self._require_game()
-        snapshot = game.snapshot(self._targets[None])
-        fig = plot_top_view(
-            snapshot, game.radius, extent=self.scenario_config.arena_half_width * game.radius
-        )
-        fig.set_dpi(80)
-        fig.canvas.draw()
-        return np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()  # type: ignore[attr-defined]
 
     def _show(self, frame: np.ndarray) -> None:
         import matplotlib
