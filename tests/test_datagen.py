@@ -99,8 +99,11 @@ def test_corrupt_shard_is_detected(tmp_path):
     path.write_bytes(path.read_bytes()[:100])
     with pytest.raises(PerimeterDefenseError, match="checksum"):
         load_split(tmp_path, "train")
-    with pytest.raises(PerimeterDefenseError, match="no manifest.json"):
+    with pytest.raises(PerimeterDefenseError, match="does not exist"):
         load_split(tmp_path / "nothing", "train")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(PerimeterDefenseError, match="no manifest.json"):
+        load_split(tmp_path / "empty", "train")
 
 
 def test_bad_config_is_an_error():

@@ -283,7 +283,7 @@ def small_dataset(tmp_path_factory):
 
 
 def test_a_kill_between_last_pt_and_metrics_csv_is_repaired_on_resume(small_dataset, tmp_path):
-    config = TrainConfig(model="mlp", epochs=2, batch_size=16, seed=1)
+    config = TrainConfig(model="mlp-paper", epochs=2, batch_size=16, seed=1)
     run = tmp_path / "run"
     train(small_dataset, run, config)
     after_full = torch.get_rng_state()

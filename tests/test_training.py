@@ -30,7 +30,7 @@ def test_training_logs_and_checkpoints(dataset, tmp_path):
 
 
 def test_resume_of_a_finished_run_changes_nothing(dataset, tmp_path):
-    config = TrainConfig(model="mlp", epochs=2, batch_size=16, seed=4)
+    config = TrainConfig(model="mlp-paper", epochs=2, batch_size=16, seed=4)
     first = train(dataset, tmp_path / "run", config)
     before = torch.load(tmp_path / "run" / "last.pt", weights_only=True)["state_dict"]
     again = train(dataset, tmp_path / "run", config, resume=True)
@@ -114,7 +114,7 @@ def test_resume_from_weights_only_is_one_line(dataset, tmp_path):
     """best.pt copied over last.pt: no optimizer state to resume from."""
     import shutil
 
-    config = TrainConfig(model="mlp", epochs=1, batch_size=16)
+    config = TrainConfig(model="mlp-paper", epochs=1, batch_size=16)
     result = train(dataset, tmp_path / "run", config)
     shutil.copyfile(result["best"], tmp_path / "run" / "last.pt")
     with pytest.raises(PerimeterDefenseError, match="holds weights only"):

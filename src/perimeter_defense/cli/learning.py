@@ -1,4 +1,4 @@
-"""``generate`` and ``train``: demonstrations from the expert, and imitation."""
+"""``generate``, ``train`` and ``dagger``: demonstrations from the expert, and imitation."""
 
 from __future__ import annotations
 
@@ -16,6 +16,21 @@ from perimeter_defense.cli.options import (
 )
 from perimeter_defense.errors import PerimeterDefenseError
 
+#: Most game states one ``generate`` part may record: about 24 GB of shards at N = 10 (2.4 kB a
+#: state), and ``train`` holds a whole dataset in memory.
+MAX_SAMPLES = 10_000_000
+
+
+def sample_count(text: str) -> int:
+    """Argument type of ``generate --samples``: a positive integer up to :data:`MAX_SAMPLES`."""
+    value = positive_int(text)
+    if value > MAX_SAMPLES:
+        raise argparse.ArgumentTypeError(
+            f"at most {MAX_SAMPLES:,} game states per part (about 2.4 kB each on disk at N = 10,"
+            f" and train holds the whole dataset in memory); got {value:,}"
+        )
+    return value
+
 
 def add_generate(sub: argparse._SubParsersAction) -> None:
 
@@ -27,7 +42,10 @@ def add_generate(sub: argparse._SubParsersAction) -> None:
         "manifest. Rerunning the same command resumes an interrupted run.",
     )
     p.add_argument(
-        "--samples", type=positive_int, required=True, help="game states to record (required)"
+        "--samples",
+        type=sample_count,
+        required=True,
+        help=f"game states to record, at most {MAX_SAMPLES:,} (required)",
     )
     p.add_argument(
         "--team-size",
@@ -134,13 +152,20 @@ def run_generate(args: argparse.Namespace) -> int:
 def add_train(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "train",
-        help="train gnn or mlp by imitating the expert",
+        help="train the paper's networks (gnn-paper, mlp-paper) by imitating the expert",
         description="Cross-entropy against the expert's candidate slot; Adam (0.5, 0.999), "
         "learning rate cosine-annealed 5e-3 -> 1e-6. Writes best.pt, last.pt, "
         "metrics.csv and config.json into the run folder.",
     )
     p.add_argument("--data", required=True, help="dataset folder written by generate (required)")
-    p.add_argument("--model", choices=("gnn", "mlp"), default="gnn", help="network (default: gnn)")
+    p.add_argument(
+        "--model",
+        type=paper_model,
+        default="gnn-paper",
+        help="the paper's network: gnn-paper (graph filters) or mlp-paper (none); the"
+        " coordination policies gnn and mlp are trained by perimeter-defense dagger"
+        " (default: gnn-paper)",
+    )
     p.add_argument("--out", required=True, help="run folder (required)")
     p.add_argument("--epochs", type=positive_int, default=20, help="epochs (default: 20)")
     p.add_argument(
@@ -177,10 +202,26 @@ def add_train(sub: argparse._SubParsersAction) -> None:
         help="also write the best weights alone, a small file to ship (default: none)",
     )
     p.add_argument(
+        "--allow-incomplete",
+        action="store_true",
+        help="train on a dataset with parts that generate has not finished (default: refused)",
+    )
+    p.add_argument(
         "--no-progress",
         action="store_true",
         help="hide the progress bars (shown only on a terminal)",
     )
+
+
+def paper_model(text: str) -> str:
+    """Argument type of ``train --model``: gnn-paper or mlp-paper, with a hint for the names of
+    the coordination policies."""
+    from perimeter_defense.learn.training import check_model
+
+    try:
+        return check_model(text)
+    except PerimeterDefenseError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def run_train(args: argparse.Namespace) -> int:
@@ -204,6 +245,7 @@ def run_train(args: argparse.Namespace) -> int:
         config,
         resume=args.resume,
         progress=not args.no_progress and sys.stderr.isatty(),
+        allow_incomplete=args.allow_incomplete,
     )
     for row in result["metrics"]:
         print(

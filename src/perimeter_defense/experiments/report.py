@@ -300,7 +300,7 @@ def _full_models(run: _Run) -> None:
     start = time.perf_counter()
     cfg = run.config
     # the paper's recipe retrains the paper's networks; gnn keeps its shipped DAgger network
-    for policy, model in (("gnn-paper", "gnn"), ("mlp", "mlp")):
+    for policy, model in (("gnn-paper", "gnn-paper"), ("mlp-paper", "mlp-paper")):
         if policy in cfg.policies:
             run.checkpoints[policy], _ = _train_network(
                 run, policy, cfg.full_samples, cfg.full_epochs, model
@@ -382,13 +382,18 @@ def _study_rows(run: _Run) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     demos: dict[str, int] = {}
     for count in cfg.demonstrations:
         ckpt, used = _train_network(
-            run, f"gnn-demos-{count}", samples, cfg.study_epochs, "gnn", max_train_samples=count
+            run,
+            f"gnn-demos-{count}",
+            samples,
+            cfg.study_epochs,
+            "gnn-paper",
+            max_train_samples=count,
         )
         demos[ckpt] = used
     sensed: dict[int, str] = {}
     for k in cfg.sensed:
         sensed[k], _ = _train_network(
-            run, f"gnn-nf{k}", samples, cfg.study_epochs, "gnn", n_intruder_features=k
+            run, f"gnn-nf{k}", samples, cfg.study_epochs, "gnn-paper", n_intruder_features=k
         )
     run.timings["study networks"] = time.perf_counter() - start
 

@@ -42,10 +42,38 @@ def read_checkpoint_file(path: Path, expected_format: str) -> dict:
             f"checkpoint {str(path)!r} is corrupt or not a torch file: {type(exc).__name__}"
         ) from None
     if not isinstance(data, dict) or data.get("format") != expected_format:
+        policy = checkpoint_policy(data)
+        if policy is not None:
+            raise PerimeterDefenseError(
+                f"checkpoint {str(path)!r} holds a {policy[0]} network (written by"
+                f" perimeter-defense {policy[1]}); the policy {policy[0]} takes it"
+            )
         raise PerimeterDefenseError(
             f"{str(path)!r} is not a perimeter-defense checkpoint ({expected_format})"
         )
     return data
+
+
+#: Format of the coordination networks (``gnn``, ``mlp``) of
+#: :mod:`~perimeter_defense.learn.coordination`, written by ``perimeter-defense dagger``.
+COORDINATION_FORMAT = "perimeter-defense/coordination-v1"
+
+
+def checkpoint_policy(data: object) -> tuple[str, str] | None:
+    """``(policy, command that writes it)`` of a checkpoint's contents, ``None`` if unknown:
+    the paper's networks (``gnn-paper``, ``mlp-paper``; ``train``) or the coordination
+    networks (``gnn``, ``mlp``; ``dagger``)."""
+    if not isinstance(data, dict):
+        return None
+    if data.get("format") == CHECKPOINT_FORMAT:
+        model = data.get("model_config")
+        kind = model.get("kind") if isinstance(model, dict) else None
+        return (f"{kind}-paper", "train") if kind in ("gnn", "mlp") else None
+    if data.get("format") == COORDINATION_FORMAT:
+        config = data.get("config")
+        messages = config.get("use_messages", True) if isinstance(config, dict) else True
+        return ("gnn" if messages else "mlp", "dagger")
+    return None
 
 
 def load_checkpoint(path: str | os.PathLike) -> tuple[DecisionNetwork, dict]:

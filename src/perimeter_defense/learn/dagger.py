@@ -224,7 +224,8 @@ def check_round(
                 raise PerimeterDefenseError(f"{where!r}: n{n}_{k} holds non-finite values")
         if ((g["label"] < -1) | (g["label"] > f)).any():
             raise PerimeterDefenseError(f"{where!r}: n{n}_label lies outside [-1, {f}]")
-        if ((g["nbr"] < 0) | (g["nbr"] >= n)).any():
+        kept = g["nbr"][g["nmask"]]
+        if ((kept < 0) | (kept >= n)).any():
             raise PerimeterDefenseError(f"{where!r}: n{n}_nbr names a defender outside [0, {n})")
         groups[n] = g
     return groups

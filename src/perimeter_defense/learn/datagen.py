@@ -35,6 +35,7 @@ from perimeter_defense.io import (
     atomic_write_bytes,
     atomic_write_text,
     exclusive_lock,
+    read_input_bytes,
     read_input_text,
     remove_stale_temporaries,
     sha256_file,
@@ -328,7 +329,12 @@ def shard_name(part: str, index: int) -> str:
 
 
 def read_manifest(folder: str | os.PathLike) -> dict:
-    """The manifest of a dataset folder (an empty one if there is none yet)."""
+    """The manifest of a dataset folder (an empty one if there is none yet).
+
+    Raises:
+        PerimeterDefenseError: the manifest is not one this package writes, or a shard entry
+            names anything but a plain file name inside the folder (no ``..``, no path).
+    """
     path = Path(folder) / MANIFEST
     if not path.exists():
         return {"format": FORMAT, "parts": {}}
@@ -354,7 +360,77 @@ def read_manifest(folder: str | os.PathLike) -> dict:
             raise PerimeterDefenseError(
                 f"{str(path)!r}: part {name!r} must hold a config and an object of shards"
             )
+        if not isinstance(part.get("complete", True), bool):
+            raise PerimeterDefenseError(
+                f"{str(path)!r}: 'complete' of part {name!r} must be a bool"
+            )
+        for entry in part["shards"].values():
+            file = entry["file"]
+            if not file.endswith(".npz") or "/" in file or "\\" in file or "\0" in file:
+                raise PerimeterDefenseError(
+                    f"{str(path)!r}: part {name!r} names the shard {file[:80]!r}; a shard is a"
+                    " plain file name inside the dataset folder"
+                )
     return data
+
+
+#: Shard arrays training reads: name -> (dtype kind, shape in terms of S, N, F_A, F_D).
+_SHARD_ARRAYS = {
+    "intruders": ("f", ("S", "N", "F_A", 4)),
+    "candidate_mask": ("b", ("S", "N", "F_A")),
+    "neighbours": ("f", ("S", "N", "F_D", 3)),
+    "neighbour_mask": ("b", ("S", "N", "F_D")),
+    "neighbour_index": ("i", ("S", "N", "F_D")),
+    "alive": ("b", ("S", "N")),
+    "label": ("i", ("S", "N")),
+    "split": ("i", ("S",)),
+}
+
+
+def check_shard(arrays: dict[str, np.ndarray], config: dict, where: str) -> None:
+    """Raise unless a shard's arrays are what its part's ``config`` (a manifest entry) says:
+    every array present with its shape for the part's team size and perception, finite
+    features, labels among the candidate slots, neighbours among the team, known splits.
+
+    Raises:
+        PerimeterDefenseError: naming the shard and the first array that is wrong.
+    """
+    sizes: dict[str, int] = {}
+    for key, name in (
+        ("N", "team_size"),
+        ("F_A", "n_intruder_features"),
+        ("F_D", "n_defender_features"),
+    ):
+        value = config.get(name)
+        if not isinstance(value, int) or isinstance(value, bool) or value < 0:
+            raise PerimeterDefenseError(f"the part of {where} has no valid {name} in its config")
+        sizes[key] = value
+    if "label" not in arrays or arrays["label"].ndim < 1:
+        raise PerimeterDefenseError(f"{where} lacks the array 'label'")
+    sizes["S"] = int(arrays["label"].shape[0])
+    for name, (kind, dims) in _SHARD_ARRAYS.items():
+        if name not in arrays:
+            raise PerimeterDefenseError(f"{where} lacks the array {name!r}")
+        a = arrays[name]
+        shape = tuple(sizes[d] if isinstance(d, str) else d for d in dims)
+        if a.shape != shape or a.dtype.kind != kind:
+            raise PerimeterDefenseError(
+                f"{where}: {name} is {a.dtype}{list(a.shape)}, expected {list(shape)} of kind"
+                f" {kind!r} for team size {sizes['N']}, N_A^f {sizes['F_A']}, N_D^f {sizes['F_D']}"
+            )
+    for name in ("intruders", "neighbours"):
+        if not np.isfinite(arrays[name]).all():
+            raise PerimeterDefenseError(f"{where}: {name} holds NaN or infinite values")
+    label = arrays["label"]
+    if ((label < -1) | (label >= sizes["F_A"])).any():
+        raise PerimeterDefenseError(
+            f"{where}: label holds values outside [-1, {sizes['F_A'] - 1}] (candidate slots)"
+        )
+    index, mask = arrays["neighbour_index"], arrays["neighbour_mask"]
+    if ((index[mask] < 0) | (index[mask] >= sizes["N"])).any():
+        raise PerimeterDefenseError(f"{where}: neighbour_index names defenders outside the team")
+    if not np.isin(arrays["split"], (0, 1, 2)).all():
+        raise PerimeterDefenseError(f"{where}: split holds values other than 0, 1, 2")
 
 
 def _totals(part: dict) -> dict[str, int]:
@@ -497,40 +573,105 @@ def summary_lines(part: dict) -> list[str]:
     ]
 
 
-def load_split(folder: str | os.PathLike, split: str, verify: bool = True) -> list[dict]:
-    """The arrays of every shard of a dataset, restricted to one split.
+def check_folder(folder: str | os.PathLike) -> Path:
+    """``folder`` as a path, once it is known to be a dataset folder with a manifest.
 
     Raises:
-        PerimeterDefenseError: missing folder, manifest or shard, or a checksum mismatch.
+        PerimeterDefenseError: it does not exist, is not a folder, or holds no manifest.
+    """
+    folder = Path(folder)
+    if not folder.exists():
+        raise PerimeterDefenseError(f"dataset folder {str(folder)!r} does not exist")
+    if not folder.is_dir():
+        raise PerimeterDefenseError(f"dataset {str(folder)!r} is not a folder")
+    if not (folder / MANIFEST).exists():
+        raise PerimeterDefenseError(f"{str(folder)!r} holds no {MANIFEST}; run generate first")
+    return folder
+
+
+def incomplete_parts(manifest: dict) -> list[str]:
+    """Parts of a manifest whose generation has not finished (``"complete": false``)."""
+    return [name for name, part in manifest["parts"].items() if part.get("complete") is False]
+
+
+def check_complete(folder: str | os.PathLike, manifest: dict) -> None:
+    """Refuse a dataset with a part that ``generate`` has not finished writing."""
+    todo = incomplete_parts(manifest)
+    if todo:
+        part = manifest["parts"][todo[0]]
+        config = part["config"]
+        want = "?"
+        if isinstance(config.get("samples"), int) and isinstance(config.get("shard_size"), int):
+            want = str(-(-config["samples"] // max(config["shard_size"], 1)))
+        raise PerimeterDefenseError(
+            f"part {todo[0]!r} of {str(folder)!r} is incomplete ({len(part['shards'])} of {want}"
+            " shards); rerun its generate command to finish it, or pass --allow-incomplete"
+        )
+
+
+#: Largest shard file read (the default 2000 states of N = 10 are about 5 MB).
+MAX_SHARD_BYTES = 1 << 30
+
+
+def _shard_path(folder: Path, file: str, part: str) -> Path:
+    """The shard ``file`` of ``folder``, refused when it is a link that leads out of it."""
+    path = folder / file
+    if path.is_symlink():
+        target = path.resolve()
+        if not target.is_relative_to(folder.resolve()):
+            raise PerimeterDefenseError(
+                f"shard {str(path)!r} of part {part!r} links outside the dataset folder"
+            )
+    return path
+
+
+def load_split(
+    folder: str | os.PathLike, split: str, verify: bool = True, allow_incomplete: bool = False
+) -> list[dict]:
+    """The arrays of every shard of a dataset, restricted to one split.
+
+    Every shard is read only when it is a regular file inside the folder, within
+    :data:`MAX_SHARD_BYTES`, with its manifest checksum (``verify``), and checked by
+    :func:`check_shard` against its part's configuration.
+
+    Args:
+        allow_incomplete: also read parts that ``generate`` has not finished.
+
+    Raises:
+        PerimeterDefenseError: missing folder, manifest or shard, a checksum mismatch, an
+            unfinished part, or a shard whose arrays disagree with its part.
     """
     if split not in SPLITS:
         raise PerimeterDefenseError(f"unknown split {split!r}; choose one of {', '.join(SPLITS)}")
-    folder = Path(folder)
-    if not (folder / MANIFEST).exists():
-        raise PerimeterDefenseError(f"{str(folder)!r} holds no {MANIFEST}; run generate first")
+    folder = check_folder(folder)
     manifest = read_manifest(folder)
+    if not allow_incomplete:
+        check_complete(folder, manifest)
     code = SPLITS.index(split)
     out = []
     for name, part in manifest["parts"].items():
         for entry in part["shards"].values():
-            path = folder / entry["file"]
+            path = _shard_path(folder, entry["file"], name)
             if not path.exists():
                 raise PerimeterDefenseError(f"shard {str(path)!r} of part {name!r} is missing")
-            if verify and sha256_file(path) != entry["sha256"]:
+            raw = read_input_bytes(path, "shard", MAX_SHARD_BYTES)
+            if verify and hashlib.sha256(raw).hexdigest() != entry["sha256"]:
                 raise PerimeterDefenseError(f"shard {str(path)!r} does not match its checksum")
             try:
-                with np.load(path) as z:
-                    keep = z["split"] == code
-                    out.append(
-                        {
-                            k: (
-                                z[k][keep] if z[k].ndim and z[k].shape[0] == keep.shape[0] else z[k]
-                            )
-                            for k in z.files
-                        }
-                    )
-            except (OSError, ValueError, KeyError) as exc:
-                raise PerimeterDefenseError(f"cannot read shard {str(path)!r}: {exc}") from None
+                with np.load(io.BytesIO(raw), allow_pickle=False) as z:
+                    arrays = {k: z[k] for k in z.files}
+            except Exception as exc:  # zipfile and numpy raise many types for a damaged file
+                raise PerimeterDefenseError(
+                    f"cannot read shard {str(path)!r}: {type(exc).__name__}"
+                ) from None
+            check_shard(arrays, part["config"], f"shard {str(path)!r} of part {name!r}")
+            keep = arrays["split"] == code
+            out.append(
+                {
+                    k: (v[keep] if v.ndim and v.shape[0] == keep.shape[0] else v)
+                    for k, v in arrays.items()
+                }
+            )
     return out
 
 

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import hashlib
 import io
 import json
 import os
@@ -37,11 +38,17 @@ from perimeter_defense.errors import PerimeterDefenseError
 from perimeter_defense.io import (
     atomic_write_text,
     exclusive_lock,
+    read_input_bytes,
     remove_stale_temporaries,
-    sha256_file,
 )
 from perimeter_defense.learn.checkpoint import CHECKPOINT_FORMAT, load_checkpoint, save_checkpoint
-from perimeter_defense.learn.datagen import load_split, read_manifest
+from perimeter_defense.learn.datagen import (
+    MANIFEST,
+    check_complete,
+    check_folder,
+    load_split,
+    read_manifest,
+)
 from perimeter_defense.learn.features import (
     FeatureConfig,
     assemble_inputs,
@@ -62,6 +69,9 @@ METRIC_FIELDS = (
 )
 #: Files of a run folder, each written atomically.
 RUN_FILES = ("config.json", "best.pt", "last.pt", "metrics.csv")
+#: The paper's networks ``train`` fits -> their network kind. ``gnn`` and ``mlp`` are the
+#: coordination policies of :mod:`~perimeter_defense.learn.coordination` (``dagger``).
+PAPER_MODELS = {"gnn-paper": "gnn", "mlp-paper": "mlp"}
 #: What ``last.pt`` holds besides the weights, so a run can resume from it.
 RESUME_KEYS = ("optimizer", "scheduler", "epoch", "best_val_accuracy", "metrics")
 
@@ -70,8 +80,8 @@ RESUME_KEYS = ("optimizer", "scheduler", "epoch", "best_val_accuracy", "metrics"
 class TrainConfig:
     """Training recipe (paper section 4.5)."""
 
-    model: str = "gnn"
-    """gnn or mlp."""
+    model: str = "gnn-paper"
+    """The paper's network: gnn-paper (graph filters) or mlp-paper (none)."""
     hops: int = 3
     """K of the graph filters."""
     payoff_feature: bool = True
@@ -94,10 +104,7 @@ class TrainConfig:
     """Use at most this many training states (the first ones); None: all."""
 
     def __post_init__(self) -> None:
-        if self.model not in MODEL_KINDS:
-            raise PerimeterDefenseError(
-                f"unknown model {self.model!r}; choose one of {', '.join(MODEL_KINDS)}"
-            )
+        check_model(self.model)
         for name in ("epochs", "batch_size"):
             if getattr(self, name) < 1:
                 raise PerimeterDefenseError(
@@ -107,6 +114,30 @@ class TrainConfig:
             raise PerimeterDefenseError(f"hops must be non-negative; got {self.hops!r}")
         if not 0 < self.lr_min <= self.lr:
             raise PerimeterDefenseError(f"need 0 < lr_min <= lr; got {self.lr_min!r}, {self.lr!r}")
+
+    @property
+    def kind(self) -> str:
+        """The network kind of :class:`~perimeter_defense.learn.models.ModelConfig`."""
+        return PAPER_MODELS[self.model]
+
+
+def check_model(name: str) -> str:
+    """``name`` if it is one of :data:`PAPER_MODELS`; else an error saying what trains it.
+
+    Raises:
+        PerimeterDefenseError: ``gnn`` and ``mlp`` are the coordination policies, trained by
+            ``perimeter-defense dagger``; any other name is unknown.
+    """
+    if name in PAPER_MODELS:
+        return name
+    choose = " or ".join(PAPER_MODELS)
+    if name in MODEL_KINDS:
+        flag = " --no-messages" if name == "mlp" else ""
+        raise PerimeterDefenseError(
+            f"model {name!r} is the learned coordination policy, trained by perimeter-defense"
+            f" dagger{flag}; train fits the paper's networks: {choose}"
+        )
+    raise PerimeterDefenseError(f"unknown model {name!r}; choose {choose}")
 
 
 @dataclass
@@ -128,7 +159,11 @@ class Tensors:
 
 
 def load_tensors(
-    folder: str | os.PathLike, split: str, features: FeatureConfig, limit: int | None = None
+    folder: str | os.PathLike,
+    split: str,
+    features: FeatureConfig,
+    limit: int | None = None,
+    allow_incomplete: bool = False,
 ) -> list[Tensors]:
     """Learning inputs of one split of a dataset (every shard, all parts), one group per team
     size so that no batch is padded.
@@ -136,8 +171,9 @@ def load_tensors(
     Args:
         limit: keep at most this many states in all (the first ones of each group, in
             proportion to the group's size).
+        allow_incomplete: also read parts that ``generate`` has not finished.
     """
-    shards = load_split(folder, split)
+    shards = load_split(folder, split, allow_incomplete=allow_incomplete)
     if not shards:
         raise PerimeterDefenseError(f"dataset {str(folder)!r} has no shards")
     groups: dict[int, list[tuple]] = {}
@@ -190,13 +226,22 @@ def _batches(
     ]
 
 
-def _dataset_perception(folder: str | os.PathLike) -> tuple[PerceptionConfig, list[int]]:
-    manifest = read_manifest(folder)
+def _dataset_perception(
+    folder: str | os.PathLike, allow_incomplete: bool
+) -> tuple[PerceptionConfig, list[int]]:
+    manifest = read_manifest(check_folder(folder))
     if not manifest["parts"]:
         raise PerimeterDefenseError(f"dataset {str(folder)!r} is empty; run generate first")
+    if not allow_incomplete:
+        check_complete(folder, manifest)
     configs = [p["config"] for p in manifest["parts"].values()]
     keys = ("n_intruder_features", "n_defender_features", "communication_range")
     first = configs[0]
+    for c in configs:
+        if any(not isinstance(c.get(k), int | float) for k in (*keys, "team_size")):
+            raise PerimeterDefenseError(
+                f"a part of {str(folder)!r} lacks one of {(*keys, 'team_size')} in its config"
+            )
     for c in configs[1:]:
         if any(c[k] != first[k] for k in keys):
             raise PerimeterDefenseError(
@@ -249,11 +294,11 @@ def evaluate_accuracy(
     return (total_loss / max(count, 1), hits / max(count, 1))
 
 
-def _config_for(data: str | os.PathLike, config: TrainConfig):
-    perception, team_sizes = _dataset_perception(data)
+def _config_for(data: str | os.PathLike, config: TrainConfig, allow_incomplete: bool = False):
+    perception, team_sizes = _dataset_perception(data, allow_incomplete)
     features = FeatureConfig(payoff_feature=config.payoff_feature)
     model_config = ModelConfig(
-        kind=config.model,
+        kind=config.kind,
         input_dim=input_dim(
             perception.n_intruder_features, perception.n_defender_features, features
         ),
@@ -269,6 +314,7 @@ def train(
     config: TrainConfig = TrainConfig(),
     resume: bool = False,
     progress: bool = False,
+    allow_incomplete: bool = False,
 ) -> dict:
     """Train a network on a demonstration dataset; returns the final metrics and paths.
 
@@ -278,12 +324,14 @@ def train(
         config: recipe.
         resume: continue from ``out/last.pt`` (same recipe and data required).
         progress: show progress bars.
+        allow_incomplete: train on parts that ``generate`` has not finished writing (refused
+            by default, as a dataset that is still growing or was cut short).
     """
     out = Path(out)
     fresh = not out.exists()
     try:
         with exclusive_lock(out / ".train.lock", f"run folder {str(out)!r}"):
-            return _train(data, out, config, resume, progress)
+            return _train(data, out, config, resume, progress, allow_incomplete)
     except PerimeterDefenseError:
         if fresh:  # refused before any output: leave no folder behind
             with contextlib.suppress(OSError):
@@ -293,11 +341,16 @@ def train(
 
 
 def _train(
-    data: str | os.PathLike, out: Path, config: TrainConfig, resume: bool, progress: bool
+    data: str | os.PathLike,
+    out: Path,
+    config: TrainConfig,
+    resume: bool,
+    progress: bool,
+    allow_incomplete: bool,
 ) -> dict:
     out = Path(out)
-    perception, team_sizes, features, model_config = _config_for(data, config)
-    manifest_sha = sha256_file(Path(data) / "manifest.json")
+    perception, team_sizes, features, model_config = _config_for(data, config, allow_incomplete)
+    manifest_sha = hashlib.sha256(read_input_bytes(Path(data) / MANIFEST, "manifest")).hexdigest()
     torch.manual_seed(config.seed)
     model = build_model(model_config)
     optimizer = torch.optim.Adam(
@@ -331,8 +384,8 @@ def _train(
         scheduler.load_state_dict(saved["scheduler"])
         start_epoch, best, metrics = saved["epoch"], saved["best_val_accuracy"], saved["metrics"]
         rng_state = saved.get("rng_state")  # absent from checkpoints of older versions
-    train_data = load_tensors(data, "train", features, config.max_train_samples)
-    val_data = load_tensors(data, "val", features)
+    train_data = load_tensors(data, "train", features, config.max_train_samples, allow_incomplete)
+    val_data = load_tensors(data, "val", features, allow_incomplete=allow_incomplete)
     n_train, n_val = sum(map(len, train_data)), sum(map(len, val_data))
     if n_train == 0:
         raise PerimeterDefenseError(f"dataset {str(data)!r} has an empty training split")
