@@ -11,9 +11,11 @@ import argparse
 import contextlib
 import io
 import json
+import os
 import signal
 import subprocess
 import sys
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -572,3 +574,116 @@ def test_fuzz_checkpoint_reader(tmp_path):
         load_checkpoint(tmp_path / "missing.pt")
     with pytest.raises(PerimeterDefenseError):
         load_checkpoint(tmp_path)
+
+
+def test_a_checkpoint_zip_bomb_is_refused_before_torch_reads_it(tmp_path):
+    checkpoint = pytest.importorskip("perimeter_defense.learn.checkpoint")
+    path = tmp_path / "bomb.pt"  # a torch archive whose one tensor is 300 MiB of zeros
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as archive:
+        archive.writestr("archive/data.pkl", b"\x80\x02}q\x00.")
+        with archive.open("archive/data/0", "w", force_zip64=True) as f:
+            chunk = bytes(1 << 20)
+            for _ in range(300):
+                f.write(chunk)
+    with pytest.raises(PerimeterDefenseError, match="would decompress to over 268,435,456"):
+        checkpoint.load_checkpoint(path)
+
+
+# -- trajectory files (simulate --replay) ---------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def trajectory_arrays(tmp_path_factory):
+    from perimeter_defense.experiments.trajectory import play_recorded
+    from perimeter_defense.policies.registry import make_policy
+
+    path = tmp_path_factory.mktemp("replay") / "game.npz"
+    _, trajectory = play_recorded(
+        sample_scenario(3, seed=0), make_policy("expert"), meta={"policy": "expert"}
+    )
+    trajectory.save(path)
+    with np.load(path) as data:
+        return {k: data[k] for k in data.files}
+
+
+def _replay(tmp_path, arrays) -> tuple[int, str]:
+    path = tmp_path / "bad.npz"
+    np.savez(path, **arrays)
+    code, err = _run_main(["simulate", "--replay", str(path)])
+    return code, err
+
+
+@pytest.mark.parametrize(
+    "change, needle",
+    [
+        ({"length": np.array([0])}, "'length' must lie in"),
+        ({"meta": np.array("{not json")}, "'meta' is not JSON"),
+        ({"meta": np.array('{"policy": 5}')}, "meta 'policy' must be str"),
+        ({"meta": np.array("[1, 2]")}, "must be a JSON object"),
+        ({"dt": np.array(np.nan)}, "'dt' must be one positive finite number"),
+        ({"dt": np.array("0.01")}, "'dt' must hold numbers"),
+        ({"radius": np.array([1.0, 2.0])}, "'radius' must be one positive"),
+        ({"defender_alive": np.array([1.0])}, "'defender_alive' must hold booleans"),
+        ({"event_kind": np.array([7])}, "'event_kind'"),
+    ],
+)
+def test_malformed_replays_are_refused_in_one_line(tmp_path, trajectory_arrays, change, needle):
+    code, err = _replay(tmp_path, {**trajectory_arrays, **change})
+    assert code == 2 and needle in err and err.count("\n") == 1, err
+
+
+@pytest.mark.parametrize(
+    "key, bad", [("defenders", np.nan), ("intruders", np.inf), ("time", np.nan)]
+)
+def test_nan_or_inf_positions_and_times_in_a_replay_are_refused(
+    tmp_path, trajectory_arrays, key, bad
+):
+    values = trajectory_arrays[key].copy()
+    values.flat[-1] = bad
+    code, err = _replay(tmp_path, {**trajectory_arrays, key: values})
+    assert code == 2 and f"{key!r} must be finite" in err and err.count("\n") == 1
+
+
+def test_fuzz_replay_reader(tmp_path, trajectory_arrays):
+    from perimeter_defense.sim.trajectory import load_trajectory
+
+    good = tmp_path / "good.npz"
+    np.savez_compressed(good, **trajectory_arrays)
+    load_trajectory(good)
+    blob = good.read_bytes()
+    rng = np.random.default_rng(11)
+    path = tmp_path / "fuzzed.npz"
+    tried, refused = 0, 0
+    for k in range(N_CHECKPOINT_INPUTS):
+        if k % 3 == 0:
+            data = bytes(rng.integers(0, 256, rng.integers(0, 4096), dtype=np.uint8))
+        elif k % 3 == 1:
+            data = blob[: rng.integers(len(blob))]
+        else:
+            mutable = bytearray(blob)
+            for _ in range(rng.integers(1, 8)):
+                mutable[rng.integers(len(mutable))] = int(rng.integers(256))
+            data = bytes(mutable)
+        path.write_bytes(data)
+        with _time_limit(HANG_LIMIT, k):
+            try:
+                load_trajectory(path)
+            except PerimeterDefenseError as exc:
+                assert "\n" not in str(exc) and "allow_pickle" not in str(exc)
+                refused += 1
+        tried += 1
+    assert tried == N_CHECKPOINT_INPUTS
+    assert refused >= 2 * N_CHECKPOINT_INPUTS // 3
+
+
+@pytest.mark.parametrize("kind", ["fifo", "zero", "missing"])
+def test_a_replay_that_is_not_a_regular_file_is_refused(tmp_path, kind):
+    path = tmp_path / "p.npz"
+    if kind == "fifo":
+        os.mkfifo(path)
+    elif kind == "zero":
+        path.symlink_to("/dev/zero")
+    with _time_limit(HANG_LIMIT, kind):
+        code, err = _run_main(["simulate", "--replay", str(path)])
+    assert code == 2 and err.startswith("perimeter-defense simulate: error: --replay")
+    assert ("does not exist" if kind == "missing" else "not a regular file") in err

@@ -1,13 +1,29 @@
-"""Atomic writes: all or nothing, with ordinary permissions."""
+"""File input and output: atomic writes with ordinary permissions that no crash leaves half
+done, logs never written through links, bounded reads of regular files and archives."""
 
 from __future__ import annotations
 
+import errno
+import io
 import os
+import signal
 import stat
+import subprocess
+import sys
+import zipfile
 
+import numpy as np
 import pytest
 
-from perimeter_defense.io import atomic_path, atomic_write_text
+from perimeter_defense.errors import PerimeterDefenseError
+from perimeter_defense.io import (
+    append_durably,
+    atomic_path,
+    atomic_write_text,
+    read_input_bytes,
+    read_npz,
+    shorten,
+)
 
 
 def test_write_replaces_in_one_step(tmp_path):
@@ -34,3 +50,108 @@ def test_files_get_the_permissions_of_a_plain_open(tmp_path):
     atomic_write_text(tmp_path / "atomic.txt", "x")
     mode = stat.S_IMODE(os.stat(tmp_path / "atomic.txt").st_mode)
     assert mode == stat.S_IMODE(os.stat(plain).st_mode)
+
+
+def test_a_killed_writer_leaves_a_temporary_that_the_next_write_removes(tmp_path):
+    target = tmp_path / "out.t.npz"
+    code = (
+        "import os, signal, sys\n"
+        "from perimeter_defense.io import atomic_path\n"
+        "with atomic_path(sys.argv[1]) as tmp:\n"
+        "    tmp.write_bytes(b'x' * 1000)\n"
+        "    os.kill(os.getpid(), signal.SIGKILL)\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code, str(target)], timeout=60)
+    assert proc.returncode == -signal.SIGKILL
+    assert [p.name for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
+    (tmp_path / "other.txt").write_text("kept")
+    atomic_write_text(target, "done")
+    assert sorted(os.listdir(tmp_path)) == ["other.txt", "out.t.npz"]
+
+
+def test_a_live_writers_temporary_is_left_alone(tmp_path):
+    target = tmp_path / "out.txt"
+    with atomic_path(target) as mine:
+        mine.write_text("in progress")
+        atomic_write_text(target, "other writer")
+        assert mine.exists()
+    assert target.read_text() == "in progress"
+
+
+def test_a_full_disk_names_the_file_and_leaves_no_temporary(tmp_path, monkeypatch):
+    def full(fd):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(os, "fsync", full)
+    with pytest.raises(OSError, match="No space left") as caught:
+        atomic_write_text(tmp_path / "out.txt", "x")
+    assert caught.value.filename == str(tmp_path / "out.txt")
+    assert os.listdir(tmp_path) == []
+
+
+def test_logs_are_never_written_through_a_symbolic_link(tmp_path):
+    victim = tmp_path / "victim.txt"
+    victim.write_text("kept\n")
+    (tmp_path / "log.jsonl").symlink_to(victim)
+    with pytest.raises(PerimeterDefenseError, match="symbolic link"):
+        append_durably(tmp_path / "log.jsonl", "results log", "line\n")
+    assert victim.read_text() == "kept\n"
+
+
+def test_a_fifo_is_refused_without_blocking(tmp_path):
+    os.mkfifo(tmp_path / "p.json")
+    with pytest.raises(PerimeterDefenseError, match="not a regular file"):
+        read_input_bytes(tmp_path / "p.json", "input")
+
+
+def _npz_bytes(**arrays) -> bytes:
+    buffer = io.BytesIO()
+    np.savez_compressed(buffer, **arrays)
+    return buffer.getvalue()
+
+
+def test_an_archive_bomb_is_refused_from_its_headers(tmp_path):
+    path = tmp_path / "bomb.npz"
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as archive:
+        with archive.open("a.npy", "w", force_zip64=True) as f:
+            chunk = bytes(1 << 20)
+            for _ in range(300):
+                f.write(chunk)
+    assert path.stat().st_size < 4 << 20
+    with pytest.raises(PerimeterDefenseError, match="would decompress to over"):
+        read_npz(path, "trajectory file")
+
+
+def test_a_npy_header_declaring_a_huge_array_is_refused_before_allocating(tmp_path):
+    data = io.BytesIO()
+    np.lib.format.write_array_header_1_0(
+        data, {"descr": "<f8", "fortran_order": False, "shape": (200_000, 1_000_000)}
+    )
+    path = tmp_path / "huge.npz"
+    with zipfile.ZipFile(path, "w") as archive:
+        archive.writestr("a.npy", data.getvalue() + bytes(64))
+    with pytest.raises(PerimeterDefenseError, match="refused before allocating"):
+        read_npz(path, "trajectory file")
+
+
+def test_npz_reading_refuses_pickles_and_other_compressions(tmp_path):
+    path = tmp_path / "objects.npz"
+    np.savez(path, a=np.array([{"x": 1}], dtype=object))
+    with pytest.raises(PerimeterDefenseError, match="Python objects"):
+        read_npz(path, "trajectory file")
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_BZIP2) as archive:
+        archive.writestr("a.npy", b"x")
+    with pytest.raises(PerimeterDefenseError, match="compression method"):
+        read_npz(path, "trajectory file")
+
+
+def test_npz_round_trip(tmp_path):
+    path = tmp_path / "ok.npz"
+    path.write_bytes(_npz_bytes(a=np.arange(5), b=np.ones((2, 3))))
+    arrays = read_npz(path, "trajectory file")
+    assert arrays["a"].tolist() == [0, 1, 2, 3, 4] and arrays["b"].shape == (2, 3)
+
+
+def test_long_values_are_cut_in_messages():
+    assert shorten("x" * 10_000_000) == "x" * 79 + "…"
+    assert shorten("short") == "short"

@@ -1,22 +1,31 @@
 """The ``perimeter-defense`` console script: the CLI behind a guard that is cheap to import.
 
 A Ctrl-C at any moment, even while numpy, numba or PyTorch are still being imported, ends the
-command with one line and exit code 130 instead of a traceback.
+command with one line and exit code 130 instead of a traceback. A reader of stdout that goes
+away (``perimeter-defense ... | head -2``) ends it quietly with 141, as git does.
 """
 
 from __future__ import annotations
 
+import contextlib
 import sys
 
 
 def main() -> int:
-    """Run the command line; 130 on Ctrl-C."""
+    """Run the command line; 130 on Ctrl-C, 141 when stdout's reader is gone."""
     try:
         from perimeter_defense.cli import main as cli_main
 
-        return cli_main()
+        code = cli_main()
+        sys.stdout.flush()  # what is still buffered may meet the closed pipe
+        return code
+    except BrokenPipeError:  # raised only once the command line is imported
+        from perimeter_defense.cli import closed_pipe
+
+        return closed_pipe()
     except KeyboardInterrupt:
-        print("perimeter-defense: interrupted", file=sys.stderr)
+        with contextlib.suppress(BrokenPipeError):
+            print("perimeter-defense: interrupted", file=sys.stderr)
         return 130
 
 

@@ -10,9 +10,12 @@ code 2; no traceback is shown for a user mistake.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
+import os
 import sys
 from collections.abc import Callable, Sequence
-from typing import NoReturn
+from typing import Any, NoReturn
 
 from perimeter_defense.cli.config import config_defaults, find_config
 from perimeter_defense.cli.experiments import (
@@ -36,10 +39,14 @@ from perimeter_defense.cli.learning import (
 from perimeter_defense.cli.options import (
     check_output_folder,
     check_output_suffix,
+    check_sweep,
+    explicit_dests,
+    suggest_option,
     user_message,
 )
 from perimeter_defense.cli.simulate import add_simulate, run_simulate
 from perimeter_defense.errors import PerimeterDefenseError
+from perimeter_defense.io import shorten
 
 Command = tuple[Callable[[argparse._SubParsersAction], None], Callable[[argparse.Namespace], int]]
 
@@ -58,7 +65,7 @@ COMMANDS: dict[str, Command] = {
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> NoReturn:  # one line, exit code 2
-        self.exit(2, f"{self.prog}: error: {message}\n")
+        self.exit(2, f"{self.prog}: error: {user_message(message)}\n")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -83,15 +90,18 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _apply_config(parser: argparse.ArgumentParser, argv: Sequence[str]) -> None:
-    """Make a ``--config`` file's options the defaults of its command's parser."""
+def _subparser(parser: argparse.ArgumentParser, command: str) -> argparse.ArgumentParser:
+    actions = (a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return next(actions).choices[command]
+
+
+def _apply_config(parser: argparse.ArgumentParser, argv: Sequence[str]) -> dict[str, Any]:
+    """Make a ``--config`` file's options the defaults of its command's parser; returns them."""
     path = find_config(argv)
     command = next((a for a in argv if not a.startswith("-")), None)
     if path is None or command not in COMMANDS:
-        return
-    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices[
-        command
-    ]
+        return {}
+    sub = _subparser(parser, command)
     try:
         values = config_defaults(sub, command, path)
     except PerimeterDefenseError as exc:
@@ -102,32 +112,62 @@ def _apply_config(parser: argparse.ArgumentParser, argv: Sequence[str]) -> None:
     for action in sub._actions:
         if action.required and action.dest in values:
             action.required = False
+    return values
+
+
+def _parse(parser: argparse.ArgumentParser, argv: list[str]) -> argparse.Namespace:
+    """The parsed command line; an unknown option is refused with the closest known one, and
+    ``args.given`` holds the destinations the command line or the config file set."""
+    config = _apply_config(parser, argv)
+    args, extras = parser.parse_known_args(argv)
+    sub = _subparser(parser, args.command)
+    if extras:
+        sub.error(f"unrecognized arguments: {' '.join(extras)}{suggest_option(sub, extras[0])}")
+    rest = argv[argv.index(args.command) + 1 :]
+    args.given = explicit_dests(sub, rest) | set(config)
+    return args
+
+
+def _say(message: str) -> None:
+    """One line on stderr, unless stderr is gone too."""
+    with contextlib.suppress(BrokenPipeError):
+        print(message, file=sys.stderr)
+
+
+def closed_pipe() -> int:
+    """The reader of stdout went away (``| head``): end quietly, as git does, with 141
+    (128 + SIGPIPE); stdout goes to /dev/null so that nothing fails at exit."""
+    with contextlib.suppress(OSError, ValueError, AttributeError, io.UnsupportedOperation):
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    return 141
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     argv = list(sys.argv[1:] if argv is None else argv)
-    _apply_config(parser, argv)
-    args = parser.parse_args(argv)
+    args = _parse(parser, argv)
     try:
         # every command's output folder is checked before any work starts
         if getattr(args, "out", None):
             check_output_folder(args.out, "--out")
         if getattr(args, "save_scenario", None):
             check_output_suffix(args.save_scenario, ".json", "--save-scenario")
+        if args.command == "evaluate":
+            check_sweep(args)
         return COMMANDS[args.command][1](args)
+    except BrokenPipeError:
+        return closed_pipe()
     except PerimeterDefenseError as exc:
-        print(f"perimeter-defense {args.command}: error: {user_message(str(exc))}", file=sys.stderr)
+        _say(f"perimeter-defense {args.command}: error: {user_message(str(exc))}")
         return 2
     except OSError as exc:  # a file that cannot be read or written: the user's to fix
-        where = f": {exc.filename!r}" if exc.filename else ""
-        print(
-            f"perimeter-defense {args.command}: error: {exc.strerror or exc}{where}",
-            file=sys.stderr,
-        )
+        where = f"{shorten(exc.filename)!r}: " if exc.filename else ""
+        _say(f"perimeter-defense {args.command}: error: {where}{exc.strerror or exc}")
         return 2
     except KeyboardInterrupt:
-        print(f"perimeter-defense {args.command}: interrupted", file=sys.stderr)
+        _say(f"perimeter-defense {args.command}: interrupted")
         return 130
 
 

@@ -21,8 +21,9 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from perimeter_defense.cli.options import suggest_option
 from perimeter_defense.errors import PerimeterDefenseError
-from perimeter_defense.io import read_input_text
+from perimeter_defense.io import read_input_text, shorten
 
 #: Keys of the files run records hold that follow from the other keys (ignored on replay).
 _DERIVED_EVALUATE = ("game", "perception", "scenario")
@@ -65,7 +66,11 @@ def read_table(path: str) -> dict[str, Any]:
                 import tomli as tomllib  # type: ignore[no-redef]
             data = tomllib.loads(text)
     except (ValueError, TypeError) as exc:
-        raise PerimeterDefenseError(f"--config {path!r} is not valid {suffix[1:]}: {exc}") from None
+        raise PerimeterDefenseError(
+            f"--config {path!r} is not valid {suffix[1:]}: {shorten(exc)}"
+        ) from None
+    except RecursionError:
+        raise PerimeterDefenseError(f"--config {path!r} is nested too deeply") from None
     if not isinstance(data, dict):
         raise PerimeterDefenseError(f"--config {path!r} must hold a table of options")
     return data
@@ -92,13 +97,21 @@ def _evaluate_options(data: dict[str, Any]) -> dict[str, Any]:
 
     unknown = set(data) - {"evaluation", "run", *_DERIVED_EVALUATE}
     if unknown:
-        raise PerimeterDefenseError(f"unknown key {sorted(unknown)[0]!r} in config")
+        raise PerimeterDefenseError(f"unknown key {shown(sorted(unknown)[0])} in config")
     options = dict(data["evaluation"])
     if "scenario" in options:
         options["scenario_family"] = options.pop("scenario")
     replan = options.get("replan_every")
     if isinstance(replan, dict):
+        if not all(isinstance(v, int) and not isinstance(v, bool) for v in replan.values()):
+            raise PerimeterDefenseError(
+                f"evaluation replan_every must map policies to step counts; got {shown(replan)}"
+            )
         policies = options.get("policies", list(replan))
+        if not isinstance(policies, list) or not all(isinstance(p, str) for p in policies):
+            raise PerimeterDefenseError(
+                f"evaluation policies must be a list of names; got {shown(policies)}"
+            )
         defaults = {p: DEFAULT_REPLAN_EVERY.get(p, 1) for p in policies}
         if replan == defaults:
             options.pop("replan_every")
@@ -108,12 +121,23 @@ def _evaluate_options(data: dict[str, Any]) -> dict[str, Any]:
             raise PerimeterDefenseError(
                 f"replan_every {replan} differs by policy, which --replan-every cannot give"
             )
-    checkpoints = options.pop("checkpoints", None) or {}
+    checkpoints = _table(options.pop("checkpoints", None) or {}, "evaluation checkpoints")
     if checkpoints:
         options["checkpoint"] = [f"{k}={v}" for k, v in checkpoints.items()]
-    run = data.get("run") or {}
+    run = _table(data.get("run") or {}, "run")
     options.update({k: v for k, v in run.items() if v is not None})
     return options
+
+
+def _table(value: Any, name: str) -> dict[str, Any]:
+    if not isinstance(value, dict):
+        raise PerimeterDefenseError(f"{name} must be a table; got {shown(value)}")
+    return value
+
+
+def shown(value: Any) -> str:
+    """``repr(value)`` cut to 80 characters, for messages."""
+    return shorten(repr(value))
 
 
 def _train_options(data: dict[str, Any]) -> dict[str, Any]:
@@ -121,7 +145,7 @@ def _train_options(data: dict[str, Any]) -> dict[str, Any]:
 
     unknown = set(data) - {"train_config", "data", *_DERIVED_TRAIN}
     if unknown:
-        raise PerimeterDefenseError(f"unknown key {sorted(unknown)[0]!r} in config")
+        raise PerimeterDefenseError(f"unknown key {shown(sorted(unknown)[0])} in config")
     recipe = dict(data["train_config"])
     defaults = TrainConfig()
     for fixed in ("lr_min", "beta1", "beta2"):
@@ -180,7 +204,8 @@ def config_defaults(parser: argparse.ArgumentParser, command: str, path: str) ->
         action = actions.get(name)
         if action is None or name in ("config", "help"):
             raise PerimeterDefenseError(
-                f"unknown key {key!r} in {path!r}: {command} has no option --{name}"
+                f"unknown key {shown(key)} in {path!r}: {command} has no option"
+                f" --{shorten(name)}{suggest_option(parser, f'--{name}')}"
             )
         if value is None:
             continue
@@ -192,7 +217,9 @@ def _convert(action: argparse.Action, name: str, value: Any) -> Any:
     option = f"--{name}"
     if action.nargs == 0:  # a switch
         if not isinstance(value, bool):
-            raise PerimeterDefenseError(f"{option} is a switch: give true or false; got {value!r}")
+            raise PerimeterDefenseError(
+                f"{option} is a switch: give true or false; got {shown(value)}"
+            )
         if isinstance(action, argparse._StoreFalseAction):
             return not value
         return value
@@ -207,21 +234,23 @@ def _convert(action: argparse.Action, name: str, value: Any) -> Any:
             return tuple(v for item in items for v in _one(action, option, item))
         return [_one(action, option, item) for item in items]
     if isinstance(value, list):
-        raise PerimeterDefenseError(f"{option} takes one value; got the list {value!r}")
+        raise PerimeterDefenseError(f"{option} takes one value; got the list {shown(value)}")
     return _one(action, option, value)
 
 
 def _one(action: argparse.Action, option: str, value: Any) -> Any:
     if isinstance(value, bool | dict | list):
-        raise PerimeterDefenseError(f"{option}: unexpected value {value!r}")
+        raise PerimeterDefenseError(f"{option}: unexpected value {shown(value)}")
     text = repr(value) if isinstance(value, float) and math.isfinite(value) else str(value)
     converted: Any = text
     if action.type is not None:
         try:
             converted = action.type(text)  # type: ignore[operator]
         except (argparse.ArgumentTypeError, ValueError) as exc:
-            raise PerimeterDefenseError(f"{option}: {exc}") from None
+            raise PerimeterDefenseError(f"{option}: {shorten(exc, 200)}") from None
     if action.choices is not None and converted not in action.choices:
         choices = ", ".join(map(str, action.choices))
-        raise PerimeterDefenseError(f"{option}: invalid choice {value!r}; choose one of {choices}")
+        raise PerimeterDefenseError(
+            f"{option}: invalid choice {shown(value)}; choose one of {choices}"
+        )
     return converted

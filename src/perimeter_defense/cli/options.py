@@ -14,13 +14,19 @@ from typing import Any
 from perimeter_defense.errors import PerimeterDefenseError
 
 
+def _shown(text: str) -> str:
+    from perimeter_defense.io import shorten
+
+    return repr(shorten(text))
+
+
 def _int_at_least(text: str, low: int, kind: str) -> int:
     try:
         value = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a {kind} integer, got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"expected a {kind} integer, got {_shown(text)}") from None
     if value < low:
-        raise argparse.ArgumentTypeError(f"expected a {kind} integer, got {text!r}")
+        raise argparse.ArgumentTypeError(f"expected a {kind} integer, got {_shown(text)}")
     return value
 
 
@@ -36,9 +42,9 @@ def finite_float(text: str) -> float:
     try:
         value = float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"expected a number, got {_shown(text)}") from None
     if value != value or value in (float("inf"), float("-inf")):
-        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {_shown(text)}")
     return value
 
 
@@ -54,7 +60,7 @@ def list_of(item: Callable[[str], Any]) -> Callable[[str], tuple[Any, ...]]:
     def parse(text: str) -> tuple[Any, ...]:
         parts = [part.strip() for part in text.split(",")]
         if text.strip().endswith(",") or any(not part for part in parts[:-1]):
-            raise argparse.ArgumentTypeError(f"empty item in the list {text!r}")
+            raise argparse.ArgumentTypeError(f"empty item in the list {_shown(text)}")
         return tuple(item(part) for part in parts if part)
 
     parse.__name__ = getattr(item, "__name__", "item")
@@ -246,8 +252,19 @@ _OPTION_NAMES = {
 }
 
 
+_LONG_QUOTED = re.compile(r"'[^'\n]{200,}'|\"[^\"\n]{200,}\"")
+#: Longest message printed; a value quoted in it is cut to 200 characters first (a path
+#: stays whole; the readers cut the values they quote to 80).
+MAX_MESSAGE_CHARS = 600
+
+
 def user_message(message: str) -> str:
-    """A library message in the user's words: option names, plain numbers."""
+    """A library message in the user's words: option names, plain numbers, no value quoted at
+    length (a 10 MB string in a config file is not echoed)."""
+    from perimeter_defense.io import shorten
+
+    message = _LONG_QUOTED.sub(lambda m: repr(shorten(m.group(0)[1:-1], 200)), message)
+    message = " ".join(shorten(message, MAX_MESSAGE_CHARS).split("\n"))
     message = plain_numbers(message)
     for field, option in _OPTION_NAMES.items():
         message = re.sub(rf"(?<![\w-]){field}=", f"{option} ", message)
@@ -321,3 +338,81 @@ def check_output_folder(folder: str | Path, option: str) -> None:
 def plural(count: int, word: str) -> str:
     """``1 game``, ``2 games``."""
     return f"{count} {word}{'' if count == 1 else 's'}"
+
+
+class _Recording(argparse.Namespace):
+    """A namespace that records which destinations parsing sets to a new value."""
+
+    def __init__(self, **values: Any) -> None:
+        object.__setattr__(self, "set_dests", set())
+        super().__init__(**values)
+        self.set_dests.clear()
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        if getattr(self, name, None) is not value:
+            self.set_dests.add(name)
+        super().__setattr__(name, value)
+
+
+def explicit_dests(parser: argparse.ArgumentParser, argv: Sequence[str]) -> frozenset[str]:
+    """The destinations of the options ``argv`` gives (defaults left out), for a command whose
+    mode cannot honour some options (``simulate --replay``). ``argv`` has already parsed."""
+    import copy
+
+    # every destination starts at its default, so parsing sets only what argv gives
+    namespace = _Recording(**{a.dest: copy.copy(a.default) for a in parser._actions})
+    parser.parse_known_args(list(argv), namespace)
+    return frozenset(namespace.set_dests)
+
+
+def suggest_option(parser: argparse.ArgumentParser, word: str) -> str:
+    """``"; did you mean --team-size?"`` for a misspelled option ``word``, or ``""``."""
+    import difflib
+
+    name = word.partition("=")[0]
+    if not name.startswith("-"):
+        return ""
+    known = [o for a in parser._actions for o in a.option_strings if o.startswith("--")]
+    close = difflib.get_close_matches(name, known, n=1, cutoff=0.6)
+    return f"; did you mean {close[0]}?" if close else ""
+
+
+def announce(what: str, estimate: Any) -> None:
+    """One line on stderr before a run projected over a minute or a gigabyte."""
+    import sys
+
+    from perimeter_defense.sim.bounds import describe
+
+    if estimate.worth_announcing:
+        print(f"perimeter-defense: {what}: {describe(estimate)} at most", file=sys.stderr)
+
+
+def check_sweep(args: argparse.Namespace) -> None:
+    """Bounds and the estimate of a sweep (``evaluate``): games in all, projected cost."""
+    from perimeter_defense.sim.bounds import (
+        MAX_AGENTS,
+        Estimate,
+        check_sweep_size,
+        estimate_run,
+        game_steps,
+    )
+
+    policies, sizes, trials = args.policies, args.sizes, args.trials
+    check_sweep_size(trials, len(policies) * len(sizes) * trials)
+    for n in sizes:
+        if n > MAX_AGENTS:
+            raise PerimeterDefenseError(
+                f"--sizes {n:,} exceeds the limit of {MAX_AGENTS:,} agents per side"
+            )
+    rules = build_rules(args, replan_every=args.replan_every or 1)
+    cores = args.workers or os.cpu_count() or 1
+    total = Estimate(0.0, 0.0)
+    for n in sizes:
+        radius = args.radius or (n / rules.scenario.default_team_size) ** 0.5
+        t_max = rules.game.t_max or 20 * radius / rules.game.intruder_speed
+        steps = game_steps(t_max, rules.game.dt)
+        for policy in policies:
+            game = estimate_run(policy.partition("+")[0], n, n, steps)
+            # the workers play one game each at a time
+            total = total + Estimate(game.seconds * trials / cores, game.memory_bytes * cores)
+    announce(f"{len(policies) * len(sizes) * trials:,} games", total)

@@ -10,6 +10,7 @@ from typing import Any
 
 from perimeter_defense.cli.options import (
     add_game_options,
+    announce,
     build_rules,
     check_output_file,
     check_output_suffix,
@@ -233,15 +234,19 @@ def run_simulate(args: argparse.Namespace) -> int:
         scenario = sample_scenario(n, m, seed=args.seed, games=args.games, config=rules.scenario)
     if args.save_scenario:
         save_scenario(scenario, args.save_scenario)
+    _announce(args, scenario, config, policy_name=_policy_name(args))
     terminal = not args.no_progress and sys.stderr.isatty()
     wants_pictures = bool(args.render or args.render_3d or args.animate or args.view)
     trajectory = None
+    record = _record(args, rules, scenario)
     meta = {
         "policy": args.policy,
         "seed": args.seed,
         "defenders": scenario.n_defenders,
         "intruders": scenario.n_intruders,
         "rules": rules.options(),
+        "defender_dynamics": rules.game.defender_dynamics,
+        **{k: record[k] for k in ("preset", "negotiate", "seeds")},
     }
     if wants_pictures or args.trajectory:
         result, trajectory = play_recorded(
@@ -271,6 +276,7 @@ def run_simulate(args: argparse.Namespace) -> int:
         intruders=scenario.n_intruders,
         radius=float(scenario.radius),
         seed=args.seed,
+        **record,
     )
     if trajectory is not None:
         if args.trajectory:
@@ -281,6 +287,61 @@ def run_simulate(args: argparse.Namespace) -> int:
     else:
         print(_format_summary(summary))
     return 0
+
+
+def _policy_name(args: argparse.Namespace) -> str:
+    from perimeter_defense.policies.registry import split_spec
+
+    return split_spec(args.policy)[0]
+
+
+def _record(args: argparse.Namespace, rules: Any, scenario: Any) -> dict[str, Any]:
+    """What the run was: the preset, the hand protocol, the dynamics, every rule and seed."""
+    from perimeter_defense.policies.registry import split_spec
+
+    name, negotiate = split_spec(args.policy)
+    options = rules.options()
+    options.update(scenario.overrides)  # a scenario file may fix dt, speeds, capture radius
+    return {
+        "preset": args.preset or "default",
+        "negotiate": bool(args.negotiate or negotiate),
+        "seeds": [args.seed + k for k in range(scenario.games)] if not args.scenario else [],
+        "scenario_file": args.scenario,
+        "checkpoint": args.checkpoint,
+        "rules": {**options, **rules.extra_options()},
+    }
+
+
+def _announce(args: argparse.Namespace, scenario: Any, config: Any, policy_name: str) -> None:
+    """The one-line estimate of a run projected over a minute or a gigabyte."""
+    from dataclasses import replace
+
+    from perimeter_defense.sim.bounds import check_game_size, estimate_run, game_steps
+
+    dt = float(scenario.overrides.get("dt", config.dt))
+    speed = float(scenario.overrides.get("speed_ratio", config.intruder_speed))
+    t_max = config.t_max if config.t_max is not None else 20 * scenario.radius / speed
+    # the game checks its size too; a run refused there must not be announced first
+    check_game_size(scenario.n_defenders, scenario.n_intruders, t_max, replace(config, dt=dt))
+    steps = game_steps(t_max, dt)
+    recorded = 0
+    if args.trajectory:
+        recorded = scenario.games if args.trajectory_games == "all" else 1
+    elif args.render or args.render_3d or args.animate or args.view:
+        recorded = 1
+    estimate = estimate_run(
+        policy_name,
+        scenario.n_defenders,
+        scenario.n_intruders,
+        steps,
+        games=scenario.games,
+        recorded_games=recorded,
+    )
+    announce(
+        f"{plural(scenario.games, 'game')} of {scenario.n_defenders:,} vs"
+        f" {scenario.n_intruders:,}, up to {steps:,} steps",
+        estimate,
+    )
 
 
 def _rounded(summary: dict[str, Any], dt: float) -> dict[str, Any]:
@@ -335,12 +396,37 @@ def _draw(args: argparse.Namespace, trajectory: Any, heading: str) -> None:
         plotting.save_html_view(history, radius, args.view, title=heading, events=events)
 
 
+#: Options of ``simulate`` that ``--replay`` honours: it draws a game already played.
+_REPLAY_OPTIONS = {
+    "replay",
+    "json",
+    "render",
+    "render_3d",
+    "animate",
+    "fps",
+    "size",
+    "view",
+    "no_progress",
+    "config",
+    "command",
+}
+
+
 def _replay(args: argparse.Namespace) -> int:
     from perimeter_defense.sim.trajectory import load_trajectory
 
-    if args.trajectory or args.save_scenario or args.scenario:
-        raise PerimeterDefenseError("--replay draws a saved game; drop --trajectory/--scenario")
-    trajectory = load_trajectory(args.replay)
+    given: frozenset[str] = getattr(args, "given", frozenset())
+    ignored = sorted(set(given) - _REPLAY_OPTIONS)
+    if ignored:
+        names = ", ".join(f"--{d.replace('_', '-')}" for d in ignored)
+        raise PerimeterDefenseError(
+            f"--replay draws a game already played, whose file fixes its policy, sizes and rules;"
+            f" it cannot honour {names}: drop {'it' if len(ignored) == 1 else 'them'}"
+        )
+    try:
+        trajectory = load_trajectory(args.replay)
+    except PerimeterDefenseError as exc:
+        raise PerimeterDefenseError(f"--replay: {exc}") from None
     meta = trajectory.meta
     n, m = trajectory.defenders.shape[2], trajectory.intruders.shape[2]
     heading = f"{meta.get('policy', 'replay')}: {n} vs {m}"
@@ -378,6 +464,32 @@ def _digits(dt: float) -> int:
     return time_decimals(dt)
 
 
+def _format_rules(s: dict) -> str:
+    """``  rules: preset default, negotiate off, ...``: enough to play the run again."""
+    r = s["rules"]
+    horizon = f"{r['t_max']:g} s" if r.get("t_max") is not None else "20 R / v_A"
+    seeds = s["seeds"]
+    if s.get("scenario_file"):
+        origin = f"scenario file {s['scenario_file']}"
+    else:
+        origin = f"seeds {seeds[0]}-{seeds[-1]}" if len(seeds) > 1 else f"seed {seeds[0]}"
+    extra = ", ".join(
+        f"{k} {v}"
+        for k, v in r.items()
+        if k not in ("scenario", "intruder_strategy", "replan_every", "dt", "capture_radius")
+        and k not in ("speed_ratio", "t_max", "n_intruder_features", "defender_dynamics")
+    )
+    checkpoint = f", checkpoint {s['checkpoint']}" if s.get("checkpoint") else ""
+    return (
+        f"  rules: preset {s['preset']}, negotiate {'on' if s['negotiate'] else 'off'},"
+        f" {s.get('dynamics', 'point')} defenders, {r['intruder_strategy']} intruders,"
+        f" {r['scenario']} scenarios, dt {r['dt']:g} s, t_max {horizon},"
+        f" speed ratio {r['speed_ratio']:g}, capture radius {r['capture_radius']:g} m,"
+        f" replan every {r['replan_every']}, N_A^f {r['n_intruder_features']}"
+        f"{', ' + extra if extra else ''}{checkpoint}; {origin}"
+    )
+
+
 def _format_summary(s: dict) -> str:
     games = len(s["games"])
     total = s["intruders"] * games
@@ -386,6 +498,7 @@ def _format_summary(s: dict) -> str:
         f"policy {s['policy']}: {plural(s['defenders'], 'defender')} vs "
         f"{plural(s['intruders'], 'intruder')}, R = {s['radius']:.3f}, "
         f"{plural(games, 'game')} from seed {s['seed']}",
+        _format_rules(s),
     ]
     if games > 1:
         lines.append("  game  seed  captures  intrusions  unresolved  steps  time (s)")

@@ -9,6 +9,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import math
 import os
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, fields
@@ -16,7 +17,14 @@ from pathlib import Path
 from typing import Any, get_type_hints
 
 from perimeter_defense.errors import PerimeterDefenseError
-from perimeter_defense.io import atomic_write_text, read_input_text
+from perimeter_defense.io import (
+    append_durably,
+    atomic_write_text,
+    open_log,
+    read_input_bytes,
+    read_input_text,
+    shorten,
+)
 
 RESULTS_LOG = "results.jsonl"
 RESULTS_CSV = "results.csv"
@@ -93,8 +101,40 @@ def parse_field(name: str, text: str | None) -> Any:
     return _TYPES.get(name, str)(text)
 
 
+def check_row(row: object) -> str | None:
+    """Why ``row`` is not a result row (a missing column, or a value of the wrong type), or
+    ``None`` when it is one."""
+    if not isinstance(row, dict):
+        return f"a row must be a JSON object; got {shorten(repr(row))}"
+    for name in ROW_FIELDS:
+        if name not in row:
+            return f"the row lacks {name!r}"
+        value, kind = row[name], _TYPES[name]
+        if value is None and name in _OPTIONAL:
+            continue
+        if kind is int:
+            ok = isinstance(value, int) and not isinstance(value, bool)
+        elif kind is float:
+            ok = isinstance(value, int | float) and not isinstance(value, bool)
+            ok = ok and math.isfinite(value)
+        else:
+            ok = isinstance(value, str)
+        if not ok:
+            return f"{name!r} must be {_TYPE_NAMES[kind]}; got {shorten(repr(value))}"
+    return None
+
+
+_OPTIONAL = {f.name for f in fields(ResultRow) if "None" in str(get_type_hints(ResultRow)[f.name])}
+_TYPE_NAMES = {int: "an integer", float: "a finite number", str: "a string"}
+
+
 class ResultsLog:
-    """Append-only JSON-lines log of finished cells; a torn last line is dropped on load."""
+    """Append-only JSON-lines log of finished cells; a torn last line is dropped on load.
+
+    The log is read as a regular file of at most :data:`~perimeter_defense.io.MAX_INPUT_BYTES`
+    and written in place, never through a symbolic link; every row is checked against
+    :class:`ResultRow` as it is read.
+    """
 
     def __init__(self, path: str | os.PathLike) -> None:
         self.path = Path(path)
@@ -102,11 +142,14 @@ class ResultsLog:
         self._load()
 
     def _load(self) -> None:
-        if not self.path.exists():
+        if not self.path.exists() and not self.path.is_symlink():
             return
-        data = self.path.read_bytes()
+        # refuses a link (the appends would not follow it) before reading through it
+        os.close(open_log(self.path, "results log", os.O_RDONLY))
+        data = read_input_bytes(self.path, "results log")
         good = 0  # bytes up to the end of the last complete, well-formed line
         lines = data.split(b"\n")
+        entries: list[tuple[int, Any, Any]] = []
         for k, line in enumerate(lines):
             last = k == len(lines) - 1
             if not line.strip():
@@ -116,41 +159,47 @@ class ResultsLog:
             try:
                 entry = json.loads(line)
                 key, row = entry["key"], entry["row"]
-            except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError):
+            except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError, RecursionError):
                 if last or all(not rest.strip() for rest in lines[k + 1 :]):
                     break  # a write cut short by a crash
                 raise PerimeterDefenseError(
                     f"results log {str(self.path)!r} is corrupt at line {k + 1}"
                 ) from None
+            entries.append((k + 1, key, row))
             if last:  # well-formed but without its newline: keep it, finish the line
-                self.rows.setdefault(key, row)
                 good += len(line)
                 break
-            self.rows.setdefault(key, row)
             good += len(line) + 1
-        if good < len(data):
-            with open(self.path, "r+b") as f:
-                f.truncate(good)
+        # every line parses; now each must be a row (a torn line above is not an error)
+        for number, key, row in entries:
+            problem = (
+                f"the key must be a string; got {shorten(repr(key))}"
+                if not isinstance(key, str)
+                else check_row(row)
+            )
+            if problem:
+                raise PerimeterDefenseError(
+                    f"results log {str(self.path)!r} line {number}: {problem}; delete the line"
+                    " (its game is played again) or the log"
+                )
+            self.rows.setdefault(key, row)
+        if good < len(data) or (data and not data.endswith(b"\n")):
+            fd = open_log(self.path, "results log", os.O_RDWR)
+            try:
+                os.ftruncate(fd, good)
                 if good and not data[:good].endswith(b"\n"):
-                    f.seek(good)
-                    f.write(b"\n")
-                f.flush()
-                os.fsync(f.fileno())
-        elif data and not data.endswith(b"\n"):
-            with open(self.path, "ab") as f:
-                f.write(b"\n")
+                    os.pwrite(fd, b"\n", good)
+                os.fsync(fd)
+            finally:
+                os.close(fd)
 
     def __contains__(self, key: str) -> bool:
         return key in self.rows
 
     def append(self, key: str, row: dict[str, Any]) -> None:
         """Record a finished cell durably (flushed and fsynced before returning)."""
-        self.path.parent.mkdir(parents=True, exist_ok=True)
         line = json.dumps({"key": key, "row": row}, sort_keys=True) + "\n"
-        with open(self.path, "a", encoding="utf-8") as f:
-            f.write(line)
-            f.flush()
-            os.fsync(f.fileno())
+        append_durably(self.path, "results log", line)
         self.rows[key] = row
 
 

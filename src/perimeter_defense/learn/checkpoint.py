@@ -1,7 +1,10 @@
 """Checkpoint files: plain dictionaries of tensors and numbers.
 
 They are read back with ``torch.load(weights_only=True)``, so loading one never unpickles
-arbitrary objects, and checked against the configuration they carry before any use.
+arbitrary objects, and checked against the configuration they carry before any use. A
+checkpoint is a zip archive; the sizes its members declare are checked before torch
+decompresses or allocates anything (:data:`MAX_CHECKPOINT_MEMBER_BYTES` in all), so a small
+file cannot expand into gigabytes.
 """
 
 from __future__ import annotations
@@ -13,7 +16,7 @@ from pathlib import Path
 import torch
 
 from perimeter_defense.errors import PerimeterDefenseError
-from perimeter_defense.io import atomic_path, read_input_bytes
+from perimeter_defense.io import atomic_path, check_archive, read_input_bytes
 from perimeter_defense.learn.features import FeatureConfig, input_dim
 from perimeter_defense.learn.models import DecisionNetwork, ModelConfig, build_model
 from perimeter_defense.sim.perception import PerceptionConfig
@@ -21,6 +24,8 @@ from perimeter_defense.sim.perception import PerceptionConfig
 CHECKPOINT_FORMAT = "perimeter-defense-checkpoint/1"
 #: Largest checkpoint file read; the shipped ones are a few hundred kilobytes.
 MAX_CHECKPOINT_BYTES = 64 << 20
+#: Most bytes the members of a checkpoint may hold once decompressed, all together.
+MAX_CHECKPOINT_MEMBER_BYTES = 256 << 20
 
 
 def save_checkpoint(path: Path, payload: dict) -> None:
@@ -35,6 +40,9 @@ def read_checkpoint_file(path: Path, expected_format: str) -> dict:
     """The dictionary a checkpoint file holds: a bounded read of a regular file, loaded with
     ``weights_only=True`` and checked to be of ``expected_format``."""
     raw = read_input_bytes(path, "checkpoint", MAX_CHECKPOINT_BYTES)
+    # torch.save writes a zip archive; anything else (the legacy format declares its storage
+    # sizes in a pickle, beyond any check) is refused
+    check_archive(raw, "checkpoint", path, MAX_CHECKPOINT_MEMBER_BYTES)
     try:
         data = torch.load(io.BytesIO(raw), map_location="cpu", weights_only=True)
     except Exception as exc:  # torch raises many types for a damaged file

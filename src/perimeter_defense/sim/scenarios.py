@@ -18,9 +18,15 @@ import numpy as np
 
 from perimeter_defense.errors import PerimeterDefenseError, check_finite, check_positive
 from perimeter_defense.io import atomic_write_text, read_input_text
+from perimeter_defense.sim.bounds import check_batch_size
 
 #: Largest dome radius (m): beyond it a game's horizon, 20 R / v_A, is beyond any step budget.
 MAX_RADIUS = 1e4
+#: Farthest an intruder may start, in units of R (the paper's arena reaches 5 sqrt(2) R; one
+#: at 1000 R needs 50 times the default horizon to arrive).
+MAX_INTRUDER_DISTANCE = 1000.0
+#: Largest defender azimuth magnitude at the start (rad): angles are wrapped, but 1e300 is a typo.
+MAX_AZIMUTH = 4 * math.pi
 #: Largest scenario file read (a 20,000-vs-20,000 scenario is about 2 MB).
 MAX_SCENARIO_BYTES = 64 << 20
 
@@ -87,10 +93,22 @@ class Scenario:
             if arr.ndim != 3 or arr.shape[-1] != 2:
                 raise PerimeterDefenseError(f"{name} must have shape (B, n, 2); got {arr.shape}")
             check_finite(name, arr)
+        check_batch_size(self.defenders.shape[0], self.defenders.shape[1], self.intruders.shape[1])
         if self.defenders.shape[0] != self.intruders.shape[0]:
             raise PerimeterDefenseError(
                 f"defenders and intruders disagree on the number of games: "
                 f"{self.defenders.shape[0]} vs {self.intruders.shape[0]}"
+            )
+        azimuth = np.abs(self.defenders[..., 0])
+        if (azimuth > MAX_AZIMUTH).any():
+            raise PerimeterDefenseError(
+                f"defender azimuth must lie in [-4 pi, 4 pi]; got {azimuth.max():.6g}"
+            )
+        far = np.abs(self.intruders).max(initial=0.0)
+        if far > MAX_INTRUDER_DISTANCE * self.radius:
+            raise PerimeterDefenseError(
+                f"intruder coordinate {far:.6g} m is beyond {MAX_INTRUDER_DISTANCE:g} R ="
+                f" {MAX_INTRUDER_DISTANCE * self.radius:.6g} m from the dome's centre"
             )
         elevation = self.defenders[..., 1]
         bad = (elevation < 0) | (elevation > np.pi / 2)
@@ -192,6 +210,7 @@ def sample_scenario(
         )
     if games < 1:
         raise PerimeterDefenseError(f"games must be at least 1; got {games}")
+    check_batch_size(games, n_defenders, n_intruders)  # before the arrays are allocated
     if radius is None:
         radius = radius_for(max(n_defenders, 1), config)
     check_positive("radius", radius)

@@ -44,7 +44,7 @@ from typing import Any
 import numpy as np
 
 from perimeter_defense.errors import PerimeterDefenseError
-from perimeter_defense.io import atomic_path
+from perimeter_defense.io import atomic_path, read_npz, shorten
 from perimeter_defense.sim.game import CAPTURED, INTRUDED, Game, GameResult, Snapshot
 from perimeter_defense.sim.geometry import dome_to_cartesian
 
@@ -197,30 +197,195 @@ def time_decimals(dt: float) -> int:
     return 12
 
 
+#: Largest trajectory file read, and most bytes its arrays may hold once decompressed.
+MAX_TRAJECTORY_BYTES = 256 << 20
+#: dtype kinds of each array of a trajectory file (``f`` float, ``i`` integer, ``b`` bool).
+_KINDS = {
+    "time": "f",
+    "length": "iu",
+    "games": "iu",
+    "defenders": "f",
+    "intruders": "f",
+    "defender_alive": "b",
+    "intruder_alive": "b",
+    "targets": "iu",
+    "breaching": "f",
+    "defender_breaching": "f",
+    "radius": "fiu",
+    "dt": "fiu",
+}
+_EVENT_KINDS = {
+    "game": "iu",
+    "kind": "iu",
+    "time": "f",
+    "step": "iu",
+    "intruder": "iu",
+    "defender": "iu",
+    "x": "f",
+    "y": "f",
+}
+#: Types of the ``meta`` fields this package writes.
+_META_TYPES: dict[str, tuple[type, ...]] = {
+    "policy": (str,),
+    "seed": (int,),
+    "defenders": (int,),
+    "intruders": (int,),
+    "rules": (dict,),
+}
+
+
 def load_trajectory(path: str | os.PathLike) -> Trajectory:
-    """Read a trajectory ``.npz`` written by :meth:`Trajectory.save`."""
+    """Read a trajectory ``.npz`` written by :meth:`Trajectory.save`, checked throughout.
+
+    The file is read as a regular file of at most :data:`MAX_TRAJECTORY_BYTES`, whose arrays
+    hold at most as many bytes once decompressed (checked from the headers before any is
+    allocated), without pickles.
+
+    Raises:
+        PerimeterDefenseError: any bound above, or a file that is not a well-formed
+            trajectory (keys, dtypes, shapes, lengths, finite positions and times, a JSON
+            ``meta`` object), in one line naming the file.
+    """
+    where = f"trajectory file {str(path)!r}"
     if Path(path).suffix.lower() != ".npz":
         raise PerimeterDefenseError(f"a trajectory is read from its .npz file; got {str(path)!r}")
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            arrays = {k: data[k] for k in data.files}
-    except (ValueError, OSError) as exc:
-        if isinstance(exc, FileNotFoundError):
-            raise
-        raise PerimeterDefenseError(f"{str(path)!r} is not a trajectory file: {exc}") from None
-    missing = [k for k in (*_PER_GAME, "length", "games", "radius", "dt") if k not in arrays]
-    if missing:
-        raise PerimeterDefenseError(f"{str(path)!r} is not a trajectory file: no {missing[0]!r}")
-    events = {k[len("event_") :]: v for k, v in arrays.items() if k.startswith("event_")}
+    arrays = read_npz(path, "trajectory file", MAX_TRAJECTORY_BYTES, MAX_TRAJECTORY_BYTES)
+    events = _check_arrays(arrays, where)
     return Trajectory(
         **{k: arrays[k] for k in _PER_GAME},
-        length=arrays["length"],
-        games=arrays["games"],
+        length=arrays["length"].astype(np.int64),
+        games=arrays["games"].astype(np.int64),
         events=events,
         radius=float(arrays["radius"]),
         dt=float(arrays["dt"]),
-        meta=json.loads(str(arrays["meta"])) if "meta" in arrays else {},
+        meta=_meta(arrays.get("meta"), where),
     )
+
+
+def _check_arrays(arrays: dict[str, np.ndarray], where: str) -> dict[str, np.ndarray]:
+    """Raise unless ``arrays`` form a trajectory; returns its events."""
+    for key, kinds in _KINDS.items():
+        if key not in arrays:
+            raise PerimeterDefenseError(f"{where} is not a trajectory file: no {key!r}")
+        if arrays[key].dtype.kind not in kinds:
+            raise PerimeterDefenseError(
+                f"{where}: {key!r} must hold {_KIND_NAMES[kinds[0]]}s; got {arrays[key].dtype}"
+            )
+    for key in ("radius", "dt"):
+        value = arrays[key]
+        if value.shape != () or not np.isfinite(value) or value <= 0:
+            raise PerimeterDefenseError(
+                f"{where}: {key!r} must be one positive finite number; got {_shown(value)}"
+            )
+    time = arrays["time"]
+    if time.ndim != 2 or min(time.shape) < 1:
+        raise PerimeterDefenseError(
+            f"{where}: 'time' must have shape (games, instants), both at least 1; got"
+            f" {time.shape}"
+        )
+    g, t = time.shape
+    n = arrays["defenders"].shape[2] if arrays["defenders"].ndim == 4 else -1
+    m = arrays["intruders"].shape[2] if arrays["intruders"].ndim == 4 else -1
+    shapes = {
+        "length": (g,),
+        "games": (g,),
+        "defenders": (g, t, n, 2),
+        "intruders": (g, t, m, 2),
+        "defender_alive": (g, t, n),
+        "intruder_alive": (g, t, m),
+        "targets": (g, t, n),
+        "breaching": (g, t, m),
+        "defender_breaching": (g, t, n),
+    }
+    for key, shape in shapes.items():
+        if arrays[key].shape != shape or min(shape) < 0:
+            raise PerimeterDefenseError(
+                f"{where}: {key!r} has shape {arrays[key].shape}; the file's other arrays"
+                f" give {shape}"
+            )
+    length = arrays["length"]
+    if ((length < 1) | (length > t)).any():
+        raise PerimeterDefenseError(
+            f"{where}: every game's 'length' must lie in [1, {t}]; got"
+            f" {int(length[(length < 1) | (length > t)][0])}"
+        )
+    for key in ("time", "defenders", "intruders"):
+        _finite(arrays[key], key, where)
+    for key in ("breaching", "defender_breaching"):  # NaN: no breaching point
+        if np.isinf(arrays[key]).any():
+            raise PerimeterDefenseError(f"{where}: {key!r} holds an infinity")
+    targets = arrays["targets"]
+    if ((targets < -1) | (targets >= m)).any():
+        raise PerimeterDefenseError(f"{where}: 'targets' must lie in [-1, {m}) (-1: none)")
+    return _check_events(arrays, where, t, n, m)
+
+
+_KIND_NAMES = {"f": "number", "i": "integer", "b": "boolean", "u": "integer"}
+
+
+def _check_events(
+    arrays: dict[str, np.ndarray], where: str, t: int, n: int, m: int
+) -> dict[str, np.ndarray]:
+    events = {k[len("event_") :]: v for k, v in arrays.items() if k.startswith("event_")}
+    if not events:
+        return {}
+    missing = [k for k in _EVENT_KINDS if k not in events]
+    if missing or set(events) - set(_EVENT_KINDS):
+        name = missing[0] if missing else sorted(set(events) - set(_EVENT_KINDS))[0]
+        raise PerimeterDefenseError(f"{where}: the events lack or add 'event_{shorten(name)}'")
+    count = events["game"].shape
+    for key, kinds in _EVENT_KINDS.items():
+        value = events[key]
+        if value.dtype.kind not in kinds or value.shape != count or value.ndim != 1:
+            raise PerimeterDefenseError(
+                f"{where}: 'event_{key}' must be {count[0] if len(count) == 1 else 'E'}"
+                f" {_KIND_NAMES[kinds[0]]}s; got {value.dtype} of shape {value.shape}"
+            )
+        if kinds == "f":
+            _finite(value, f"event_{key}", where)
+    ranges = {
+        "game": (arrays["games"].min(), arrays["games"].max() + 1),
+        "kind": (0, len(EVENT_KINDS)),
+        "step": (0, t),
+        "intruder": (0, m),
+        "defender": (-1, n),
+    }
+    for key, (low, high) in ranges.items():
+        value = events[key]
+        if ((value < low) | (value >= high)).any():
+            raise PerimeterDefenseError(f"{where}: 'event_{key}' must lie in [{low}, {high})")
+    return events
+
+
+def _finite(values: np.ndarray, key: str, where: str) -> None:
+    if not np.isfinite(values).all():
+        raise PerimeterDefenseError(f"{where}: {key!r} must be finite; it holds NaN or inf")
+
+
+def _meta(value: np.ndarray | None, where: str) -> dict[str, Any]:
+    if value is None:
+        return {}
+    if value.shape != () or value.dtype.kind != "U":
+        raise PerimeterDefenseError(f"{where}: 'meta' must be one JSON string")
+    try:
+        meta = json.loads(str(value))
+    except (ValueError, RecursionError):
+        raise PerimeterDefenseError(f"{where}: 'meta' is not JSON") from None
+    if not isinstance(meta, dict):
+        raise PerimeterDefenseError(f"{where}: 'meta' must be a JSON object")
+    for key, types in _META_TYPES.items():
+        if key in meta and (
+            not isinstance(meta[key], types) or isinstance(meta[key], bool) != (bool in types)
+        ):
+            raise PerimeterDefenseError(
+                f"{where}: meta {key!r} must be {' or '.join(t.__name__ for t in types)};"
+                f" got {shorten(repr(meta[key]))}"
+            )
+    return meta
+
+
+def _shown(value: np.ndarray) -> str:
+    return shorten(repr(value.tolist()) if value.size <= 8 else f"an array of shape {value.shape}")
 
 
 class Recorder:
