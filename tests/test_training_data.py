@@ -1,0 +1,200 @@
+"""What ``train`` accepts as a dataset: finished parts, shards inside their folder, arrays that
+agree with their part; and the names of the networks it fits."""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import os
+import shutil
+import signal
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("torch")
+
+from perimeter_defense import cli  # noqa: E402
+from perimeter_defense.errors import PerimeterDefenseError  # noqa: E402
+from perimeter_defense.learn.datagen import (  # noqa: E402
+    MANIFEST,
+    DatagenConfig,
+    generate,
+    load_split,
+    read_manifest,
+)
+from perimeter_defense.learn.training import TrainConfig, train  # noqa: E402
+
+SHARD = "initial-n4-00000.npz"
+
+
+@pytest.fixture(scope="module")
+def source(tmp_path_factory) -> Path:
+    folder = tmp_path_factory.mktemp("data")
+    generate(DatagenConfig(samples=20, shard_size=10, team_size=4), folder)
+    return folder
+
+
+@pytest.fixture
+def dataset(source, tmp_path) -> Path:
+    folder = tmp_path / "data"
+    shutil.copytree(source, folder)
+    return folder
+
+
+def edit_manifest(folder: Path, change) -> None:
+    manifest = json.loads((folder / MANIFEST).read_text())
+    change(manifest)
+    (folder / MANIFEST).write_text(json.dumps(manifest))
+
+
+def rewrite_shard(folder: Path, name: str, change) -> None:
+    """Replace the arrays of shard ``name`` and update its checksum, as a forger would."""
+    with np.load(folder / name) as z:
+        arrays = {k: z[k] for k in z.files}
+    change(arrays)
+    buffer = io.BytesIO()
+    np.savez(buffer, **arrays)
+    (folder / name).write_bytes(buffer.getvalue())
+    digest = hashlib.sha256(buffer.getvalue()).hexdigest()
+
+    def update(manifest):
+        for part in manifest["parts"].values():
+            for entry in part["shards"].values():
+                if entry["file"] == name:
+                    entry["sha256"] = digest
+
+    edit_manifest(folder, update)
+
+
+def run(capsys, *argv) -> tuple[int, str]:
+    try:
+        code = cli.main([str(a) for a in argv])
+    except SystemExit as exc:
+        code = int(exc.code or 0)
+    err = capsys.readouterr().err
+    lines = [line for line in err.splitlines() if line.strip()]
+    if code == 2:
+        assert len(lines) == 1 and "Traceback" not in err, err
+    return code, err
+
+
+class _deadline:
+    """Fail instead of hanging: a read of ``/dev/zero`` or a FIFO must return at once."""
+
+    def __enter__(self) -> None:
+        def stop(signum, frame):
+            raise TimeoutError("the dataset reader hung")
+
+        self.previous = signal.signal(signal.SIGALRM, stop)
+        signal.alarm(20)
+
+    def __exit__(self, *exc) -> bool:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, self.previous)
+        return False
+
+
+def test_an_unfinished_part_is_refused_unless_asked_for(tmp_path, capsys):
+    data = tmp_path / "data"
+    generate(DatagenConfig(samples=20, shard_size=10, team_size=4), data, max_new_shards=1)
+    assert read_manifest(data)["parts"]["initial-n4"]["complete"] is False
+    with pytest.raises(PerimeterDefenseError, match="incomplete .*--allow-incomplete"):
+        train(data, tmp_path / "run", TrainConfig(epochs=1, batch_size=4))
+    assert not (tmp_path / "run").exists()
+    code, err = run(capsys, "train", "--data", data, "--out", tmp_path / "r", "--no-progress")
+    assert code == 2 and "1 of 2 shards" in err
+    result = train(
+        data, tmp_path / "run", TrainConfig(epochs=1, batch_size=4), allow_incomplete=True
+    )
+    assert result["train_samples"] == 6
+
+
+@pytest.mark.parametrize(
+    "file", ["../outside.npz", "/dev/zero", "sub/initial-n4-00000.npz", "..", "", "manifest.json"]
+)
+def test_a_shard_entry_outside_its_folder_is_refused(dataset, file):
+    edit_manifest(dataset, lambda m: m["parts"]["initial-n4"]["shards"]["0"].update(file=file))
+    with _deadline(), pytest.raises(PerimeterDefenseError, match="plain file name"):
+        load_split(dataset, "train")
+
+
+def test_a_shard_that_links_out_of_its_folder_is_refused(dataset, tmp_path):
+    outside = tmp_path / "elsewhere.npz"
+    shutil.move(dataset / SHARD, outside)
+    os.symlink(outside, dataset / SHARD)
+    with pytest.raises(PerimeterDefenseError, match="links outside"):
+        load_split(dataset, "train")
+
+
+def test_a_shard_that_is_a_device_does_not_hang(dataset):
+    (dataset / SHARD).unlink()
+    os.symlink("/dev/zero", dataset / SHARD)
+    with _deadline(), pytest.raises(PerimeterDefenseError):
+        load_split(dataset, "train")
+
+
+def test_a_shard_of_another_team_size_is_refused(dataset, tmp_path):
+    other = tmp_path / "five"
+    generate(DatagenConfig(samples=10, shard_size=10, team_size=5), other)
+    big = other / "initial-n5-00000.npz"
+    rewrite_shard(dataset, SHARD, lambda a: a.update(np.load(big)))
+    with pytest.raises(PerimeterDefenseError, match="team size 4"):
+        load_split(dataset, "train")
+
+
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        (lambda a: a["intruders"].__setitem__((0, 0, 0, 2), np.nan), "NaN"),
+        (lambda a: a["neighbours"].__setitem__((1, 0, 0, 0), np.inf), "NaN or infinite"),
+        (lambda a: a["label"].__setitem__((0, 0), 99), "label"),
+        (lambda a: a["label"].__setitem__((0, 0), -7), "label"),
+        (lambda a: a["split"].__setitem__(0, 5), "split"),
+        (lambda a: a.pop("candidate_mask"), "lacks"),
+        (lambda a: a.update(label=a["label"].astype(np.float32)), "label"),
+    ],
+)
+def test_a_shard_with_bad_values_is_refused_in_one_line(dataset, tmp_path, capsys, change, message):
+    rewrite_shard(dataset, SHARD, change)
+    with pytest.raises(PerimeterDefenseError, match=message):
+        load_split(dataset, "train")
+    code, _ = run(
+        capsys, "train", "--data", dataset, "--out", tmp_path / "run", "--epochs", 1,
+        "--no-progress",
+    )  # fmt: skip
+    assert code == 2 and not (tmp_path / "run").exists()
+
+
+def test_a_missing_dataset_folder_is_named_as_missing(tmp_path, capsys):
+    code, err = run(capsys, "train", "--data", tmp_path / "nonexistent", "--out", tmp_path / "r")
+    assert code == 2 and "does not exist" in err and "empty" not in err
+
+
+def test_generate_bounds_the_samples_with_a_reason(tmp_path, capsys):
+    code, err = run(capsys, "generate", "--samples", 10**9, "--out", tmp_path / "d")
+    assert code == 2 and "at most 10,000,000" in err and "memory" in err
+    assert not (tmp_path / "d").exists()
+
+
+@pytest.mark.parametrize("name, flag", [("gnn", "dagger;"), ("mlp", "dagger --no-messages")])
+def test_the_coordination_policies_names_are_refused_with_a_hint(tmp_path, capsys, name, flag):
+    code, err = run(capsys, "train", "--data", tmp_path, "--out", tmp_path / "r", "--model", name)
+    assert code == 2 and flag in err and "gnn-paper or mlp-paper" in err
+    with pytest.raises(PerimeterDefenseError, match="perimeter-defense dagger"):
+        TrainConfig(model=name)
+
+
+def test_an_exported_gnn_paper_network_plays_as_gnn_paper_only(dataset, tmp_path, capsys):
+    export = tmp_path / "x.pt"
+    code, _ = run(
+        capsys, "train", "--data", dataset, "--model", "gnn-paper", "--out", tmp_path / "run",
+        "--epochs", 1, "--batch-size", 4, "--hops", 2, "--no-progress", "--export", export,
+    )  # fmt: skip
+    assert code == 0
+    game = ["--team-size", 4, "--t-max", 0.3, "--no-progress", "--checkpoint", export]
+    assert run(capsys, "simulate", "--policy", "gnn-paper", *game)[0] == 0
+    code, err = run(capsys, "simulate", "--policy", "gnn", *game)
+    assert code == 2 and "the policy gnn-paper takes it" in err
