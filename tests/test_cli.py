@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import errno
 import json
+import os
 import subprocess
 import sys
 
@@ -11,6 +13,7 @@ import pytest
 
 from perimeter_defense import sample_scenario, save_scenario
 from perimeter_defense.cli import main
+from perimeter_defense.errors import PerimeterDefenseError
 
 
 def run(capsys, *argv):
@@ -148,3 +151,154 @@ def test_console_script_runs():
     )
     assert bad.returncode == 2 and "Traceback" not in bad.stderr
     assert np.size(bad.stderr.strip().splitlines()) == 1
+
+
+def test_a_closed_pipe_ends_quietly():
+    read, write = os.pipe()
+    os.close(read)  # the reader is gone before the first line, as after `| head -0`
+    proc = subprocess.run(
+        [sys.executable, "-m", "perimeter_defense.console", "simulate", "--team-size", "2"],
+        stdout=write,
+        stderr=subprocess.PIPE,
+        text=True,
+        timeout=120,
+    )
+    os.close(write)
+    assert proc.returncode == 141 and proc.stderr == ""
+
+
+def test_a_misspelled_option_gets_the_closest_one(capsys):
+    with pytest.raises(SystemExit) as caught:
+        main(["simulate", "--teamsize", "10"])
+    assert caught.value.code == 2
+    err = capsys.readouterr().err
+    assert "did you mean --team-size?" in err and err.count("\n") == 1
+
+
+def test_a_too_long_horizon_names_the_step_count_and_the_option(capsys):
+    code, _, err = run(capsys, "simulate", "--t-max", "20000.01")
+    assert code == 2
+    assert "would take 2,000,001 steps, over the limit of 2,000,000" in err
+    assert "lower --t-max to at most 20000 s" in err
+
+
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["--games", "1000000000"], "exceeds the limit of 10,000 (--games)"),
+        (["--games", "5000", "--team-size", "1000"], "over the limit of 2,000,000"),
+    ],
+)
+def test_runs_too_big_to_hold_are_refused_with_the_reason(capsys, argv, needle):
+    code, _, err = run(capsys, "simulate", *argv)
+    assert code == 2 and needle in err and err.count("\n") == 1
+
+
+def test_a_long_run_is_announced_before_it_starts(capsys, monkeypatch):
+    def refuse(*args, **kwargs):
+        raise PerimeterDefenseError("stop before playing")
+
+    monkeypatch.setattr("perimeter_defense.policies.rollout.play", refuse)
+    code, _, err = run(capsys, "simulate", "--policy", "greedy", "--t-max", "19000")
+    assert code == 2
+    first = err.splitlines()[0]
+    assert "up to 1,900,000 steps" in first and " h and " in first and "memory" in first
+
+
+def test_a_huge_trajectory_is_announced_with_its_size(capsys, monkeypatch, tmp_path):
+    def refuse(*args, **kwargs):
+        raise PerimeterDefenseError("stop before playing")
+
+    monkeypatch.setattr("perimeter_defense.experiments.trajectory.play_recorded", refuse)
+    target = tmp_path / "t.npz"
+    code, _, err = run(capsys, "simulate", "--t-max", "19999", "--trajectory", str(target))
+    assert code == 2 and "a trajectory of 1.66 GB before compression" in err.splitlines()[0]
+    assert not target.exists()
+
+
+def test_the_summary_and_json_record_the_rules(capsys):
+    code, out, _ = run(capsys, "simulate", "--team-size", "2", "--games", "2", "--negotiate",
+                       "--policy", "greedy", "--json")  # fmt: skip
+    data = json.loads(out)
+    assert data["preset"] == "default" and data["negotiate"] is True
+    assert data["dynamics"] == "point" and data["seeds"] == [0, 1]
+    assert data["rules"]["dt"] == 0.01 and data["rules"]["intruder_strategy"] == "matched"
+    code, out, _ = run(capsys, "simulate", "--team-size", "2", "--seed", "4")
+    assert "rules: preset default, negotiate off, point defenders" in out and "seed 4" in out
+
+
+@pytest.fixture
+def replay_file(tmp_path):
+    path = tmp_path / "game.npz"
+    assert main(["simulate", "--team-size", "2", "--trajectory", str(path)]) == 0
+    return path
+
+
+@pytest.mark.parametrize(
+    "extra, named",
+    [
+        (["--policy", "gnn"], "--policy"),
+        (["--team-size", "4"], "--team-size"),
+        (["--games", "3"], "--games"),
+        (["--negotiate"], "--negotiate"),
+        (["--dt", "0.005", "--seed", "3"], "--dt, --seed"),
+    ],
+)
+def test_replay_refuses_the_options_it_cannot_honour(capsys, replay_file, extra, named):
+    capsys.readouterr()
+    code, _, err = run(capsys, "simulate", "--replay", str(replay_file), *extra)
+    assert code == 2 and f"cannot honour {named}" in err and err.count("\n") == 1
+
+
+def test_replay_draws_with_the_options_it_honours(capsys, replay_file, tmp_path):
+    capsys.readouterr()
+    code, out, _ = run(capsys, "simulate", "--replay", str(replay_file), "--json")
+    assert code == 0 and json.loads(out)["defenders"] == 2
+
+
+def test_a_full_disk_names_the_file(capsys, tmp_path, monkeypatch):
+    def full(fd):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(os, "fsync", full)
+    target = tmp_path / "game.npz"
+    code, _, err = run(capsys, "simulate", "--team-size", "2", "--trajectory", str(target))
+    assert code == 2 and f"{str(target)!r}: No space left on device" in err
+    assert os.listdir(tmp_path) == []
+
+
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["--trials", "1000000000"], "--trials 1,000,000,000 exceeds the limit of 100,000"),
+        (["--trials", "100000", "--sizes", "2,3,4,5,6,7,8,9,10,11"], "over the limit of 1,000,000"),
+        (["--sizes", "30000"], "--sizes 30,000 exceeds the limit of 20,000"),
+    ],
+)
+def test_sweeps_too_big_are_refused_before_any_work(capsys, tmp_path, argv, needle):
+    out = tmp_path / "run"
+    code, _, err = run(capsys, "evaluate", "--out", str(out), *argv)
+    assert code == 2 and needle in err and err.count("\n") == 1
+    assert not out.exists()
+
+
+def test_a_long_sweep_is_announced(capsys, tmp_path, monkeypatch):
+    def refuse(*args, **kwargs):
+        raise PerimeterDefenseError("stop before playing")
+
+    monkeypatch.setattr("perimeter_defense.experiments.evaluation.evaluate", refuse)
+    argv = ["--policies", "expert", "--sizes", "400", "--trials", "50", "--workers", "2"]
+    code, _, err = run(capsys, "evaluate", "--out", str(tmp_path / "run"), *argv)
+    assert code == 2 and err.startswith("perimeter-defense: 50 games: about")
+
+
+@pytest.mark.parametrize(
+    "intruder, needle",
+    [([1e300, 0.0], "beyond 1000 R"), ([3.0, float("nan")], "must be finite")],
+)
+def test_scenario_coordinates_are_finite_and_near_the_arena(capsys, tmp_path, intruder, needle):
+    path = tmp_path / "s.json"
+    data = {"radius": 1.0, "defenders": [[0.0, 0.5]], "intruders": [intruder]}
+    path.write_text(json.dumps(data))
+    code, _, err = run(capsys, "simulate", "--scenario", str(path))
+    assert code == 2 and needle in err and err.count("\n") == 1

@@ -199,3 +199,53 @@ def test_checkpoints_in_a_config_file_as_a_table_or_a_list(tmp_path):
         path = tmp_path / "c.toml"
         path.write_text(text)
         assert config_defaults(evaluate, "evaluate", str(path))["checkpoint"] == ["gnn=a.pt"]
+
+
+def _refusal(capsys, argv) -> str:
+    try:
+        code = main(argv)
+    except SystemExit as exc:  # refusals of the config file exit from inside the parser
+        code = exc.code
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1, err
+    return err
+
+
+@pytest.mark.parametrize("suffix, text", [(".toml", "trials = {}1{}"), (".json", '{{"a": {}1{}}}')])
+def test_a_config_nested_too_deeply_is_refused(tmp_path, capsys, suffix, text):
+    path = tmp_path / f"deep{suffix}"
+    path.write_text(text.format("[" * 100_000, "]" * 100_000))
+    assert "nested too deeply" in _refusal(capsys, ["simulate", "--config", str(path)])
+
+
+def test_a_huge_value_is_cut_in_the_message(tmp_path, capsys):
+    path = tmp_path / "big.toml"
+    path.write_text(f'policy = ["{"x" * 1_000_000}"]\n')
+    err = _refusal(capsys, ["simulate", "--config", str(path)])
+    assert len(err) < 400 and "…" in err
+    path.write_text(f'team-size = "{"9" * 1_000_000}"\n')
+    err = _refusal(capsys, ["simulate", "--config", str(path)])
+    assert len(err) < 400
+
+
+@pytest.mark.parametrize(
+    "record, needle",
+    [
+        ({"evaluation": {"policies": ["greedy"]}, "run": [1, 2]}, "run must be a table"),
+        ({"evaluation": {"checkpoints": ["a.pt"]}}, "checkpoints must be a table"),
+        ({"evaluation": {"replan_every": {"expert": [1]}}}, "replan_every must map"),
+        ({"evaluation": {"policies": [["x"]], "replan_every": {"a": 2}}}, "policies must be"),
+        ({"evaluation": {"replan_every": [1, 2]}}, "takes one value"),
+    ],
+)
+def test_run_records_with_wrong_types_are_refused_in_one_line(tmp_path, capsys, record, needle):
+    path = tmp_path / "config.json"
+    path.write_text(json.dumps(record))
+    err = _refusal(capsys, ["evaluate", "--config", str(path), "--out", str(tmp_path / "o")])
+    assert needle in err
+
+
+def test_a_misspelled_config_key_gets_the_closest_option(tmp_path, capsys):
+    path = tmp_path / "bad.toml"
+    path.write_text("team-sise = 4\n")
+    assert "did you mean --team-size?" in _refusal(capsys, ["simulate", "--config", str(path)])

@@ -687,3 +687,52 @@ def test_a_replay_that_is_not_a_regular_file_is_refused(tmp_path, kind):
         code, err = _run_main(["simulate", "--replay", str(path)])
     assert code == 2 and err.startswith("perimeter-defense simulate: error: --replay")
     assert ("does not exist" if kind == "missing" else "not a regular file") in err
+
+
+# -- the results log of evaluate ------------------------------------------------------------
+
+
+def _evaluate(tmp_path) -> tuple[int, str]:
+    return _run_main(
+        ["evaluate", "--policies", "greedy", "--sizes", "2", "--trials", "1", "--t-max", "0.05",
+         "--workers", "1", "--no-progress", "--out", str(tmp_path)]
+    )  # fmt: skip
+
+
+def test_a_results_log_linked_to_dev_zero_is_refused(tmp_path):
+    (tmp_path / "results.jsonl").symlink_to("/dev/zero")
+    code, err = _evaluate(tmp_path)
+    assert code == 2 and "symbolic link" in err and err.count("\n") == 1
+
+
+def test_a_results_log_is_never_appended_through_a_link(tmp_path):
+    victim = tmp_path / "victim.jsonl"
+    victim.write_text("")
+    (tmp_path / "results.jsonl").symlink_to(victim)
+    code, err = _evaluate(tmp_path)
+    assert code == 2 and victim.read_text() == ""
+
+
+@pytest.mark.parametrize(
+    "line, needle",
+    [
+        ('{"key": ["k"], "row": {}}', "the key must be a string"),
+        ('{"key": "k", "row": [1]}', "a row must be a JSON object"),
+        ('{"key": "k", "row": {"policy": "greedy"}}', "the row lacks"),
+    ],
+)
+def test_bad_rows_in_the_results_log_are_refused_naming_the_line(tmp_path, line, needle):
+    (tmp_path / "results.jsonl").write_text(f"\n{line}\n")
+    code, err = _evaluate(tmp_path)
+    assert code == 2 and "line 2" in err and needle in err and err.count("\n") == 1, err
+
+
+def test_a_row_of_the_wrong_type_is_refused(tmp_path):
+    code, _ = _evaluate(tmp_path)
+    assert code == 0
+    log = tmp_path / "results.jsonl"
+    entry = json.loads(log.read_text().splitlines()[0])
+    entry["row"]["captures"] = "many"
+    log.write_text(json.dumps(entry) + "\n")
+    code, err = _evaluate(tmp_path)
+    assert code == 2 and "'captures' must be an integer; got 'many'" in err
