@@ -141,7 +141,7 @@ def main() -> None:
     dagger = dataset(work, 10, dagger_from=shipped)
     variants.append(("DAgger, one round", "gnn", network(work, "dagger", dagger), {}))
     variants.append(("no negotiation", "gnn", shipped, {"negotiation_rounds": 0}))
-    mlp = network(work, "mlp", data10, "--model", "mlp")
+    mlp = network(work, "mlp", data10, "--model", "mlp-paper")
     variants.append(("mlp", "mlp", mlp, {}))
     negotiation = {"negotiation_rounds": 6, "negotiation_reach": 3}
     variants.append(("mlp with negotiation", "mlp", mlp, negotiation))

@@ -1,0 +1,89 @@
+"""Every script of ``scripts/`` runs end to end at a tiny size and writes what it promises."""
+
+from __future__ import annotations
+
+import json
+import runpy
+import sys
+from pathlib import Path
+
+import pytest
+from PIL import Image
+
+ROOT = Path(__file__).resolve().parents[1]
+SCRIPTS = ROOT / "scripts"
+
+
+def _run(monkeypatch, name: str, *args: str) -> None:
+    monkeypatch.setattr(sys, "argv", [str(SCRIPTS / name), *args])
+    runpy.run_path(str(SCRIPTS / name), run_name="__main__")
+
+
+def test_every_script_has_a_smoke_test():
+    tested = {"ablations.py", "docs_figures.py", "preset_study.py", "quadrotor_study.py"}
+    assert {p.name for p in SCRIPTS.glob("*.py")} == tested
+
+
+def test_docs_figures_draws_figure_5_from_the_kept_rows(monkeypatch, tmp_path, capsys):
+    _run(
+        monkeypatch,
+        "docs_figures.py",
+        "--results",
+        str(ROOT / "docs/results"),
+        "--out",
+        str(tmp_path),
+    )
+    with Image.open(tmp_path / "fig5_fraction_by_team_size.png") as image:
+        assert image.format == "PNG"
+    assert "wrote" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_preset_study_at_one_game_per_size(monkeypatch, tmp_path):
+    out, figure = tmp_path / "study.json", tmp_path / "study.png"
+    _run(
+        monkeypatch,
+        "preset_study.py",
+        "--games",
+        "1",
+        "--only",
+        "default",
+        "--out",
+        str(out),
+        "--figure",
+        str(figure),
+    )
+    result = json.loads(out.read_text())
+    assert "default" in json.dumps(result)
+    with Image.open(figure) as image:
+        assert image.format == "PNG"
+
+
+@pytest.mark.slow
+def test_ablations_at_a_tiny_size(monkeypatch, tmp_path):
+    _run(
+        monkeypatch,
+        "ablations.py",
+        "--out",
+        str(tmp_path),
+        "--trials",
+        "1",
+        "--sizes",
+        "2",
+        "--samples",
+        "30",
+        "--epochs",
+        "1",
+    )
+    rows = json.loads((tmp_path / "ablations.json").read_text())
+    assert [r["variant"] for r in rows][0] == "shipped recipe"
+    assert all(0 <= r["fraction_caught"]["2"] <= 1 for r in rows)
+    assert "| shipped recipe |" in (tmp_path / "ablations.md").read_text()
+
+
+@pytest.mark.slow
+def test_quadrotor_study_quick_with_one_trial(monkeypatch, tmp_path):
+    pytest.importorskip("rotorpy", reason="the quadrotor study needs the robot extra")
+    _run(monkeypatch, "quadrotor_study.py", "--quick", "--trials", "1", "--out", str(tmp_path))
+    for name in ("quadrotor.json", "quadrotor.md", "quadrotor.png"):
+        assert (tmp_path / name).exists()
