@@ -155,3 +155,15 @@ def test_npz_round_trip(tmp_path):
 def test_long_values_are_cut_in_messages():
     assert shorten("x" * 10_000_000) == "x" * 79 + "…"
     assert shorten("short") == "short"
+
+
+def test_inputs_over_their_size_limit_are_refused(tmp_path):
+    (tmp_path / "big.json").write_bytes(bytes(20))
+    with pytest.raises(PerimeterDefenseError, match="is 20 bytes; the limit is 10"):
+        read_input_bytes(tmp_path / "big.json", "input", limit=10)
+
+
+def test_messages_are_bounded():
+    from perimeter_defense.cli.options import user_message
+
+    assert len(user_message("bad value '" + "y" * 5000 + "' " + "z " * 1000)) <= 600
