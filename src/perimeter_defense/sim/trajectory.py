@@ -280,8 +280,7 @@ def _check_arrays(arrays: dict[str, np.ndarray], where: str) -> dict[str, np.nda
     time = arrays["time"]
     if time.ndim != 2 or min(time.shape) < 1:
         raise PerimeterDefenseError(
-            f"{where}: 'time' must have shape (games, instants), both at least 1; got"
-            f" {time.shape}"
+            f"{where}: 'time' must have shape (games, instants), both at least 1; got {time.shape}"
         )
     g, t = time.shape
     n = arrays["defenders"].shape[2] if arrays["defenders"].ndim == 4 else -1
