@@ -139,7 +139,8 @@ def evaluate(
         while not env.done.all():
             if against_learned:
                 actions = {
-                    g: _act(nets[g], obs[g], args.sample, generator) for g in ("defender", "intruder")
+                    g: _act(nets[g], obs[g], args.sample, generator)
+                    for g in ("defender", "intruder")
                 }
             else:
                 actions = _act(nets["defender"], obs, args.sample, generator)
@@ -202,7 +203,7 @@ def train(args: argparse.Namespace) -> dict:
             for key in ("done", "terminated"):
                 flag = batch.get(("next", key))
                 batch.set(("next", group, key), flag.unsqueeze(-1).expand(*flag.shape[:-1], n, 1))
-        for group, loss in losses.items():
+        for loss in losses.values():
             with torch.no_grad():
                 loss.value_estimator(
                     batch,
@@ -222,7 +223,9 @@ def train(args: argparse.Namespace) -> dict:
         collector.update_policy_weights_()
         frames += frames_per_batch
         elapsed = time.process_time() - start
-        done_budget = elapsed >= args.minutes * 60 or (args.iterations and it + 1 >= args.iterations)
+        done_budget = elapsed >= args.minutes * 60 or (
+            args.iterations and it + 1 >= args.iterations
+        )
         if elapsed - last_eval >= args.eval_every or done_budget:
             point = {
                 "iteration": it,
@@ -273,14 +276,23 @@ def plot(log: dict, path: Path) -> None:
     curve, n = log["curve"], log["settings"]["n"]
     fig, ax = plt.subplots(figsize=(6, 3.5))
     minutes = [c["minutes"] for c in curve]
-    ax.plot(minutes, [c["fraction_caught"] for c in curve], marker="o", ms=3,
-            label="learned defenders vs equilibrium intruders")
+    ax.plot(
+        minutes,
+        [c["fraction_caught"] for c in curve],
+        marker="o",
+        ms=3,
+        label="learned defenders vs equilibrium intruders",
+    )
     if curve and "fraction_caught_vs_learned" in curve[0]:
-        ax.plot(minutes, [c["fraction_caught_vs_learned"] for c in curve], marker="s", ms=3,
-                label="learned defenders vs learned intruders")
+        ax.plot(
+            minutes,
+            [c["fraction_caught_vs_learned"] for c in curve],
+            marker="s",
+            ms=3,
+            label="learned defenders vs learned intruders",
+        )
     ax.axhline(log["random"]["fraction_caught"], ls="--", color="k", label="random")
-    ax.axhline(1.15 * log["random"]["fraction_caught"], ls=":", color="grey",
-               label="1.15 x random")
+    ax.axhline(1.15 * log["random"]["fraction_caught"], ls=":", color="grey", label="1.15 x random")
     ax.set_xlabel("training CPU time (min, 1 thread)")
     ax.set_ylabel(f"fraction caught ({log['settings']['eval_games']} held-out games)")
     title = "self-play MAPPO" if log["settings"]["agents"] == "both" else "MAPPO from scratch"
@@ -294,8 +306,12 @@ def plot(log: dict, path: Path) -> None:
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--n", type=int, default=10, help="defenders (= intruders)")
-    parser.add_argument("--agents", choices=("defenders", "both"), default="defenders",
-                        help="both: the intruders learn too (self-play)")
+    parser.add_argument(
+        "--agents",
+        choices=("defenders", "both"),
+        default="defenders",
+        help="both: the intruders learn too (self-play)",
+    )
     parser.add_argument("--actor", choices=("gnn", "mlp"), default="gnn")
     parser.add_argument("--rounds", type=int, default=2, help="message rounds (gnn actor)")
     parser.add_argument("--envs", type=int, default=64, help="games per batch (B)")

@@ -1,8 +1,10 @@
 """Benchmark section of the environments: the batched env against the PettingZoo env.
 
 Both play 10-vs-10 games with uniformly drawn legal discrete actions, finished games drawn
-anew, on one core, in the same process, one after the other. An agent-step is one
-defender's decision: an env step of ``B`` games of ``N`` defenders counts ``B N``.
+anew, on one core, in the same process, in interleaved turns. An agent-step is one
+defender's decision: an env step of ``B`` games of ``N`` defenders counts ``B N``. Every
+observation carries the communication graph (the batched env's ``neighbours`` and
+``neighbour_mask``, the PettingZoo env's ``infos[agent]["neighbours"]``).
 """
 
 from __future__ import annotations
@@ -84,7 +86,7 @@ class _TorchRL:
 
 
 def env_section(quick: bool) -> Figures:
-    """Batched env (TorchRL when installed, else NumPy) vs one PettingZoo env, agent-steps/s.
+    """Batched NumPy env (and TorchRL when installed) vs one PettingZoo env, agent-steps/s.
 
     The three run in turns of a second, several rounds, so a change of machine load hits
     them alike; each figure is its total agent-steps over its total time.
@@ -102,28 +104,35 @@ def env_section(quick: bool) -> Figures:
             pass
         for runner in runners.values():
             runner.run(0.2)  # compile or load the kernels, fill the caches
-        totals = {name: [0, 0.0] for name in runners}
+        totals = {name: [0, 0.0, 0.0] for name in runners}
         for _ in range(rounds):
             for name, runner in runners.items():
+                cpu = time.process_time()
                 count, seconds = runner.run(1.0)
                 totals[name][0] += count
                 totals[name][1] += seconds
+                totals[name][2] += time.process_time() - cpu
     finally:
         torch.set_num_threads(threads)
-    rate = {name: count / seconds for name, (count, seconds) in totals.items()}
-    batched = rate.get("torchrl", rate["engine"])
+    # per second of this process's CPU time (one thread: one core's time), so other jobs on a
+    # shared machine do not lower the figures; the wall-clock rates are reported beside them
+    rate = {name: count / cpu for name, (count, _, cpu) in totals.items()}
+    wall = {name: count / seconds for name, (count, seconds, _) in totals.items()}
+    batched = rate["engine"]
     figures: Figures = {
         "games": GAMES,
         "defenders": N,
         "single_agent_steps_per_s": rate["single"],
-        "engine_agent_steps_per_s": rate["engine"],
         "batched_agent_steps_per_s": batched,
         "batched_vs_single": batched / rate["single"],
-        "engine_vs_single": rate["engine"] / rate["single"],
+        "single_agent_steps_per_wall_s": wall["single"],
+        "batched_agent_steps_per_wall_s": wall["engine"],
         "torchrl_installed": float("torchrl" in rate),
     }
     if "torchrl" in rate:
         figures["torchrl_agent_steps_per_s"] = rate["torchrl"]
+        figures["torchrl_vs_single"] = rate["torchrl"] / rate["single"]
+        figures["torchrl_agent_steps_per_wall_s"] = wall["torchrl"]
     return figures
 
 
@@ -131,10 +140,10 @@ def env_section(quick: bool) -> Figures:
 SECTION = Section(
     "env",
     f"environments: batched env (B = {GAMES}) vs one PettingZoo env, N = {N}, random legal"
-    " actions, agent-steps/s",
+    " actions, graph keys on, agent-steps per second of one core's CPU time",
     env_section,
     (
-        Target("batched_agent_steps_per_s", 50_000.0, True, "batched env throughput", "/s"),
-        Target("batched_vs_single", 10.0, True, "batched vs single PettingZoo env", "x"),
+        Target("batched_agent_steps_per_s", 150_000.0, True, "batched env throughput", "/s"),
+        Target("batched_vs_single", 16.0, True, "batched vs single PettingZoo env", "x"),
     ),
 )
