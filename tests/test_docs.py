@@ -68,8 +68,14 @@ def test_cited_modules_exist():
 
 
 def _exists(path: str, page: str) -> bool:
+    """A file or folder of the repository; ``sim/bounds.MAX_STEPS`` is a name in a module, and
+    an upper-case last part (``tests/FILE``) a placeholder."""
     path = path.rstrip(".,:;)")
     first = path.split("/", 1)[0]
+    if path.rsplit("/", 1)[-1].isupper():
+        return (ROOT / path).parent.exists()
+    if first in LAYER_FOLDERS and not path.endswith(".py") and "." in path:
+        return _resolves("perimeter_defense." + path.replace("/", "."))
     if first in LAYER_FOLDERS:
         candidates = [PACKAGE / path]
     elif page != "README.md" and first not in TOP_FOLDERS:

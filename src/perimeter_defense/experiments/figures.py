@@ -120,6 +120,7 @@ def _draw_curves(ax: Axes, data: dict, label, style=None, legend: bool = True) -
     sideways by a few points each, so that bars at one x stay apart while the data keep their
     x values."""
     fig = ax.get_figure()
+    assert isinstance(fig, Figure)  # every figure here is built by _figure, without subfigures
     for k, (key, (xs, mean, half)) in enumerate(data.items()):
         kwargs = style(key) if style else {"marker": _MARKERS[k % len(_MARKERS)]}
         shifted = offset_copy(
