@@ -83,3 +83,50 @@ def test_collect_and_train_smoke(checkpoint):
     assert len(info["history"]) == 1
     x, _ = coord_inputs(Game(sample_scenario(10, seed=0)), None)
     assert model(**x.torch()).shape == (10, 11)
+
+
+@pytest.mark.parametrize("n, seed", [(5, 0), (40, 1), (150, 2)])
+def test_fused_inference_equals_the_reference_forward(n, seed):
+    """decide() regroups forward(); on random weights and states both give the same logits."""
+    torch.manual_seed(seed)
+    model = CoordinationNetwork(CoordConfig(hidden=24, message=12, rounds=3)).eval()
+    game = Game(sample_scenario(n, seed=seed, games=2))
+    rng = np.random.default_rng(seed)
+    game.intruder_alive[rng.random(game.intruder_alive.shape) < 0.2] = False
+    game.defender_alive[rng.random(game.defender_alive.shape) < 0.2] = False
+    x, _ = coord_inputs(game, None)
+    with torch.no_grad():
+        ref = model(**x.torch())
+    fast = model.decide(**x.torch())
+    np.testing.assert_allclose(fast.numpy(), ref.numpy(), rtol=1e-4, atol=1e-4)
+    assert torch.equal(fast.argmax(-1), ref.argmax(-1))
+
+
+def test_shipped_network_decides_the_same_on_both_paths():
+    policy = CoordinationPolicy()
+    game = Game(sample_scenario(100, seed=4))
+    x, _ = coord_inputs(game, None)
+    with torch.no_grad():
+        ref = policy.model(**x.torch())
+    assert torch.equal(policy.model.decide(**x.torch()).argmax(-1), ref.argmax(-1))
+
+
+def test_decision_rate_reuses_the_last_logits_between_decisions(checkpoint):
+    """With decide_every = k, a call within k steps of the last decision keeps each defender's
+    target unless that target is gone; then it takes its best surviving candidate."""
+    game = Game(sample_scenario(20, seed=2))
+    policy = CoordinationPolicy(checkpoint, decide_every=10)
+    policy.reset(game, np.random.default_rng(0))
+    first = policy.act(game)
+    for _ in range(3):
+        game.step(first)
+    again = policy.act(game)
+    np.testing.assert_array_equal(again, first)
+    gone = first[0, first[0] >= 0][0]
+    game.intruder_alive[0, gone] = False
+    after = policy.act(game)
+    assert not (after[0] == gone).any()
+    kept = (first[0] != gone) & game.defender_alive[0]
+    np.testing.assert_array_equal(after[0, kept], first[0, kept])
+    with pytest.raises(Exception, match="decide_every"):
+        CoordinationPolicy(checkpoint, decide_every=0)

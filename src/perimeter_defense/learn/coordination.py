@@ -27,6 +27,7 @@ import os
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
+import numba
 import numpy as np
 import torch
 from torch import nn
@@ -303,6 +304,111 @@ class CoordinationNetwork(nn.Module):
             outs.append(logits)
         return outs if all_rounds else logits
 
+    @torch.inference_mode()
+    def decide(
+        self,
+        cand: torch.Tensor,
+        cmask: torch.Tensor,
+        cpos: torch.Tensor,
+        rot: torch.Tensor,
+        dxyz: torch.Tensor,
+        src: torch.Tensor,
+        dst: torch.Tensor,
+    ) -> torch.Tensor:
+        """The last round's logits of :meth:`forward`, computed for inference only.
+
+        The same function, regrouped so that no layer runs on the ``P`` matched (edge,
+        candidate, candidate) triples (about 5 per candidate): every layer in front of
+        the edge network's ReLU is linear, so its terms are computed once per candidate
+        row (``T F``) or edge (``E``) and gathered; behind the ReLU, the second linear
+        layer and the sum over the inbox commute, so the sum runs over ``h`` channels and
+        the layer once per candidate row. Defender-level terms (the context, the hold
+        logit) enter as ``(T, h)`` rows instead of being broadcast over ``F`` first.
+        Equal to ``forward`` up to float rounding (a test checks logits and argmax).
+        """
+        cfg = self.config
+        t, f = cmask.shape
+        mf = cmask.unsqueeze(-1).to(cand.dtype)
+        z = self.encoder(torch.cat([cand, mf], -1)) * mf
+        ctx = self._context(z, cmask)
+        logits = self._logits(z, ctx, cmask)
+        if not cfg.use_messages or cfg.rounds == 0:
+            return logits
+        off = dxyz[src] - dxyz[dst]
+        c, s = rot[dst, 0], rot[dst, 1]
+        ox = c * off[:, 0] + s * off[:, 1]
+        oy = -s * off[:, 0] + c * off[:, 1]
+        geo = torch.stack([ox, oy, off[:, 2], off.norm(dim=-1)], -1)
+        diff2 = (cpos[dst].unsqueeze(2) - cpos[src].unsqueeze(1)).pow(2).sum(-1)
+        near = (diff2 < (6 * cfg.sigma) ** 2) & cmask[dst].unsqueeze(2) & cmask[src].unsqueeze(1)
+        pe, pa, pb = torch.nonzero(near, as_tuple=True)
+        ph = torch.exp(-diff2[pe, pa, pb] / (2 * cfg.sigma**2)).unsqueeze(-1)  # (P, 1)
+        slot = dst[pe] * f + pa
+        srow = src[pe] * f + pb
+        count = torch.zeros(t * f, 1, dtype=cand.dtype).index_add_(0, slot, ph)
+        ph_np, srow_np, pe_np, slot_np = (
+            np.ascontiguousarray(x.numpy()) for x in (ph[:, 0], srow, pe, slot)
+        )
+        d = cfg.message
+        for r in range(cfg.rounds):
+            send0, send2 = _linears(self.send[r])
+            edge0, edge2 = _linears(self.edge[r])
+            update0, update2 = _linears(self.update[r])
+            logp = torch.log_softmax(logits, -1)[:, :f].clamp_min(-20)
+            # send0 on [z, logp, payoff, hold]: the hold logit is one number per defender
+            w = send0.weight
+            hid = (
+                z @ w[:, : z.shape[-1]].T
+                + logp.unsqueeze(-1) * w[:, -3]
+                + cand[..., 3:4] * w[:, -2]
+                + (logits[:, f:] * w[:, -1]).unsqueeze(1)
+                + send0.bias
+            )
+            sent = send2(torch.relu(hid)) * mf  # (T, F, d)
+            # edge0 on [sent[srow] * ph, ph, geo]: linear, so gather its per-row terms
+            w1 = edge0.weight
+            a = sent.reshape(t * f, d) @ w1[:, :d].T  # (T F, h)
+            g = geo @ w1[:, d + 1 :].T + edge0.bias  # (E, h)
+            # sum_P ph * edge2(hidden) = edge2.weight @ (sum_P ph * hidden) + bias * count
+            pooled = torch.zeros(t * f, a.shape[-1], dtype=a.dtype)
+            bias = w1[:, d].contiguous().numpy()
+            _edge_pool(a.numpy(), bias, g.numpy(), ph_np, srow_np, pe_np, slot_np, pooled.numpy())
+            inbox = pooled @ edge2.weight.T + count * edge2.bias  # (T F, d)
+            # update0 on [z, ctx, inbox, count]: ctx is one row per defender
+            wu = update0.weight
+            h = z.shape[-1]
+            pre = (
+                z @ wu[:, :h].T
+                + (ctx @ wu[:, h : 2 * h].T).unsqueeze(1)
+                + (inbox @ wu[:, 2 * h : 2 * h + d].T + count * wu[:, -1]).view(t, f, -1)
+                + update0.bias
+            )
+            z = z + update2(torch.relu(pre)) * mf
+            ctx = self._context(z, cmask)
+            logits = self._logits(z, ctx, cmask)
+        return logits
+
+
+def _linears(block: nn.Module) -> tuple[nn.Linear, nn.Linear]:
+    """The two linear layers of an :func:`_mlp` block."""
+    first, _, second = list(block.children())
+    assert isinstance(first, nn.Linear) and isinstance(second, nn.Linear)
+    return first, second
+
+
+@numba.njit(cache=True)
+def _edge_pool(a, bias, g, ph, srow, pe, slot, out):  # pragma: no cover - compiled
+    # out[slot[p]] += ph[p] * relu(ph[p] * (a[srow[p]] + bias) + g[pe[p]]), fused over the
+    # P triples so that no (P, h) array is formed
+    h = a.shape[1]
+    for p in range(ph.shape[0]):
+        q = ph[p]
+        s, e, o = srow[p], pe[p], slot[p]
+        for k in range(h):
+            v = q * (a[s, k] + bias[k]) + g[e, k]
+            if v > 0.0:
+                out[o, k] += q * v
+
 
 def save_coord(model: CoordinationNetwork, path: str | os.PathLike, **meta) -> None:
     torch.save(
@@ -345,8 +451,14 @@ class CoordinationPolicy(Policy):
     Args:
         checkpoint: coordination checkpoint (default the shipped ``pretrained/gnn.pt``).
         allow_hold: let the network's hold logit win (default False: a defender with candidates
-            pursues its best one; holding measured worse in closed loop, see RESEARCH.md).
+            pursues its best one; holding measured worse in closed loop, see the ablation
+            table in the documentation).
         commit: keep a winning pursuit (ablation only; default False).
+        threads: PyTorch intra-op threads (None: leave PyTorch's setting).
+        decide_every: the network runs at most once every this many steps (its decision
+            rate: 1 is 100 Hz at ``dt = 0.01``). Asked again before that (after a capture
+            or an intrusion), each defender takes the argmax of its last logits over the
+            candidates still alive: the network's own ranking, no new message rounds.
     """
 
     name = "gnn"
@@ -357,7 +469,12 @@ class CoordinationPolicy(Policy):
         allow_hold: bool = False,
         commit: bool = False,
         threads: int | None = 1,
+        decide_every: int = 1,
     ) -> None:
+        if isinstance(decide_every, bool) or not isinstance(decide_every, int) or decide_every < 1:
+            raise PerimeterDefenseError(
+                f"decide_every must be an integer >= 1; got {decide_every!r}"
+            )
         if threads is not None:
             torch.set_num_threads(threads)
         path = Path(checkpoint) if checkpoint is not None else default_checkpoint("gnn")
@@ -365,16 +482,18 @@ class CoordinationPolicy(Policy):
         self.checkpoint = path
         self.allow_hold = allow_hold
         self.commit = commit
+        self.decide_every = decide_every
         self.previous: np.ndarray | None = None
+        self._last: tuple[np.ndarray, np.ndarray, int] | None = None
 
     def reset(self, game: Game, rng: np.random.Generator) -> None:
         super().reset(game, rng)
         self.previous = None
+        self._last = None
 
     def logits(self, game: Game) -> tuple[np.ndarray, Observation, CoordInputs]:
         inputs, obs = coord_inputs(game, self.previous, self.model.config.n_candidates)
-        with torch.inference_mode():
-            out = self.model(**inputs.torch())
+        out = self.model.decide(**inputs.torch())
         return out.numpy(), obs, inputs
 
     def forward_pass(self, game: Game):
@@ -383,27 +502,39 @@ class CoordinationPolicy(Policy):
         tensors = inputs.torch()
 
         def forward() -> None:
-            with torch.inference_mode():
-                self.model(**tensors)
+            self.model.decide(**tensors)
 
         return forward
 
     def act(self, game: Game) -> np.ndarray:
         if game.defenders.shape[1] == 0 or game.intruders.shape[1] == 0:
             return np.full(game.defender_alive.shape, -1, dtype=np.int64)  # nothing to decide
-        logits, obs, inputs = self.logits(game)
-        b, n, f = obs.candidates.shape
+        now = int(game.steps.max())
+        if self._last is not None and now - self._last[2] < self.decide_every:
+            logits, candidates, _ = self._last
+            b, n, f = candidates.shape
+            alive = (candidates >= 0) & game.intruder_alive[
+                np.arange(b)[:, None, None], np.maximum(candidates, 0)
+            ]
+            logits = logits.copy()
+            logits[:, :f][~alive.reshape(b * n, f)] = -np.inf
+            cmask = alive.reshape(b * n, f)
+        else:
+            logits, obs, inputs = self.logits(game)
+            candidates = obs.candidates
+            b, n, f = candidates.shape
+            cmask = inputs.cmask
+            if self.commit and self.previous is not None:
+                keep = (inputs.cand[..., 6] > 0) & (inputs.cand[..., 3] < 0)
+                logits = logits.copy()
+                logits[:, :f][keep] += 1e6
+            self._last = (logits, candidates, now)
         if not self.allow_hold:
             logits = logits.copy()
-            has = inputs.cmask.any(-1)
-            logits[has, f] = -np.inf
-        if self.commit and self.previous is not None:
-            keep = (inputs.cand[..., 6] > 0) & (inputs.cand[..., 3] < 0)
-            logits = logits.copy()
-            logits[:, :f][keep] += 1e6
+            logits[cmask.any(-1), f] = -np.inf
         choice = logits.argmax(-1).reshape(b, n)
         slot = np.minimum(choice, f - 1)
-        targets = np.take_along_axis(obs.candidates, slot[..., None], -1)[..., 0]
+        targets = np.take_along_axis(candidates, slot[..., None], -1)[..., 0]
         targets = np.where((choice < f) & game.defender_alive, targets, -1).astype(np.int64)
         self.previous = targets
         return targets
@@ -421,10 +552,11 @@ class NoCommunicationPolicy(CoordinationPolicy):
         allow_hold: bool = False,
         commit: bool = False,
         threads: int | None = 1,
+        decide_every: int = 1,
     ) -> None:
         if checkpoint is None:
             checkpoint = default_checkpoint("mlp")
-        super().__init__(checkpoint, allow_hold, commit, threads)
+        super().__init__(checkpoint, allow_hold, commit, threads, decide_every)
         if self.model.config.use_messages:
             raise PerimeterDefenseError(
                 f"checkpoint {str(self.checkpoint)!r} communicates; mlp needs --no-messages"
