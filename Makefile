@@ -32,6 +32,10 @@ $(VENV)/.installed: pyproject.toml $(VENV)/.torch-$(TORCH_VERSION)
 # torch is named again so that no extra (torchvision, via BenchMARL) can move it off TORCH_VERSION
 $(VENV)/.installed-dev: pyproject.toml $(VENV)/.torch-$(TORCH_VERSION)
 	$(BIN)/pip install --quiet -e ".[dev]" torch==$(TORCH_VERSION)
+	touch $@ $(VENV)/.installed $(VENV)/.installed-docs
+
+$(VENV)/.installed-docs: pyproject.toml $(VENV)/.torch-$(TORCH_VERSION)
+	$(BIN)/pip install --quiet -e ".[docs]" torch==$(TORCH_VERSION)
 	touch $@ $(VENV)/.installed
 
 install: $(VENV)/.installed
