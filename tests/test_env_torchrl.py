@@ -70,21 +70,92 @@ def test_torchrl_pettingzoo_wrapper(observation_type):
     assert td["defender", "info", "neighbours"].shape[-1] == 3
 
 
-def test_quick_mappo_example_trains(tmp_path):
+def _example(name: str):
     import importlib.util
     from pathlib import Path
 
-    path = Path(__file__).parents[1] / "examples" / "mappo_torchrl.py"
-    spec = importlib.util.spec_from_file_location("mappo_torchrl", path)
+    path = Path(__file__).parents[1] / "examples" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.parametrize("extra", [[], ["--agents", "both"], ["--actor", "mlp"]])
+def test_quick_mappo_example_trains(tmp_path, extra):
+    module = _example("mappo_torchrl")
     threads = torch.get_num_threads()
     try:
-        log = module.main(["--quick", "--bc-minutes", "0.01", "--out", str(tmp_path)])
+        log = module.main(["--quick", "--out", str(tmp_path), *extra])
     finally:
         torch.set_num_threads(threads)
-    assert 0.0 <= log["mappo"]["fraction_caught"] <= 1.0
-    assert log["imitation"]["samples"] > 0
-    assert set(log["baselines"]) == {"random", "gnn"} and log["curve"]
+    assert 0.0 <= log["learned"]["fraction_caught"] <= 1.0
+    assert len(log["per_game"]["learned"]) == len(log["per_game"]["random"]) == 4
+    assert log["curve"] and (
+        "--agents" not in extra or "fraction_caught_vs_learned" in log["curve"][0]
+    )
     assert (tmp_path / "curve.png").exists() and (tmp_path / "log.json").exists()
     assert np.isfinite(log["train_seconds"])
+
+
+def test_graph_actor_uses_the_neighbours():
+    module = _example("gnn_actor")
+    from perimeter_defense.env import flat_layout
+    from perimeter_defense.sim.perception import PerceptionConfig
+
+    torch.manual_seed(0)
+    actor = module.GraphActor(flat_layout(PerceptionConfig(), True), width=8, rounds=2)
+    env = torchrl_env(num_envs=2, seed=0, n_defenders=10)
+    td = env.reset()
+    args = [td["defender", k] for k in ("observation", "neighbours", "neighbour_mask")]
+    logits = actor(*args)
+    assert logits.shape == (2, 10, 11)
+    alone = actor(args[0], torch.full_like(args[1], -1), torch.zeros_like(args[2]))
+    has = args[2].any(-1)
+    assert has.any(), "some defender should have a neighbour"
+    assert not torch.allclose(logits[has], alone[has])
+    torch.testing.assert_close(logits[~has], alone[~has])
+
+
+@pytest.mark.parametrize("agents", ["intruders", "both"])
+def test_agent_groups_and_graph_keys(agents):
+    env = torchrl_env(num_envs=2, seed=0, agents=agents, **SMALL)
+    check_env_specs(env)
+    groups = {"intruders": {"intruder"}, "both": {"defender", "intruder"}}[agents]
+    assert set(env.group_map) == groups
+    td = env.rollout(40, break_when_any_done=False)
+    if "defender" in groups:
+        reward = td["next", "defender", "reward"]
+        torch.testing.assert_close(td["next", "intruder", "reward"], -reward)
+    assert td["next", "intruder", "observation"].shape[:3] == (2, 40, 3)
+
+
+def test_graph_keys_match_the_engine():
+    env = torchrl_env(num_envs=3, seed=0, **SMALL)
+    td = env.reset()
+    neighbours = td["defender", "neighbours"]
+    assert neighbours.dtype == torch.int64 and neighbours.shape == (3, 3, 3)
+    np.testing.assert_array_equal(neighbours.numpy(), env.engine.neighbours())
+    torch.testing.assert_close(td["defender", "neighbour_mask"], neighbours >= 0)
+
+
+def test_video_recorder_writes_frames_of_the_chosen_game(tmp_path):
+    from torchrl.envs import TransformedEnv
+    from torchrl.record import PixelRenderTransform, VideoRecorder
+    from torchrl.record.loggers.csv import CSVLogger
+
+    logger = CSVLogger("video", log_dir=str(tmp_path), video_format="pt")
+    env = TransformedEnv(
+        torchrl_env(num_envs=2, seed=0, render_mode="rgb_array", render_game=1, **SMALL),
+        PixelRenderTransform(mode="rgb_array"),
+    )
+    env.append_transform(VideoRecorder(logger=logger, tag="game", skip=1))
+    env.rollout(4, break_when_any_done=False)
+    env.transform[-1].dump()
+    videos = list(tmp_path.rglob("*.pt"))
+    assert videos, "the recorder wrote no video"
+    frames = torch.load(videos[0])
+    # one frame per reset and step, channels first, of the game's top view
+    assert frames.shape[-3] == 3 and frames.shape[-4] >= 4
+    expected = env.base_env.engine.render(1)
+    assert tuple(frames.shape[-2:]) == expected.shape[:2]

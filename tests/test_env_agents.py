@@ -1,0 +1,124 @@
+"""Intruders as agents, the communication-graph keys and batched rendering."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("pettingzoo")
+
+from pettingzoo.test import parallel_api_test, parallel_seed_test  # noqa: E402
+
+from perimeter_defense import PerimeterDefenseError  # noqa: E402
+from perimeter_defense.env import batched_env, parallel_env  # noqa: E402
+from perimeter_defense.env.layout import intruder_headings  # noqa: E402
+
+SMALL = {"n_defenders": 3, "scenario": "annulus", "replan_every": 5}
+MODES = ["defenders", "intruders", "both"]
+
+
+@pytest.mark.parametrize("agents", MODES)
+@pytest.mark.parametrize("action_type", ["discrete", "continuous"])
+@pytest.mark.parametrize("observation_type", ["dict", "flat"])
+def test_parallel_api_in_every_mode(agents, action_type, observation_type):
+    def make():
+        return parallel_env(
+            agents=agents, action_type=action_type, observation_type=observation_type, **SMALL
+        )
+
+    parallel_api_test(make(), num_cycles=300)
+    parallel_seed_test(make)
+
+
+def test_agent_names_and_zero_sum_rewards():
+    e = parallel_env(agents="both", **SMALL)
+    e.reset(seed=0)
+    assert e.possible_agents == [f"defender_{i}" for i in range(3)] + [
+        f"intruder_{j}" for j in range(3)
+    ]
+    assert e.action_space("intruder_0").n == 9
+    seen = 0.0
+    while e.agents:
+        _, rewards, _, _, _ = e.step({})
+        by_team = {
+            team: {r for a, r in rewards.items() if a.startswith(team)}
+            for team in ("defender", "intruder")
+        }
+        assert len(by_team["defender"]) <= 1 and len(by_team["intruder"]) <= 1
+        if by_team["defender"] and by_team["intruder"]:
+            assert by_team["defender"] == {-r for r in by_team["intruder"]}
+        seen += sum(abs(r) for r in rewards.values())
+    assert seen > 0
+
+
+def test_default_keeps_the_equilibrium_intruders():
+    # intruders that are not agents play the strategy; learning intruders' middle action
+    # runs straight at the dome
+    base = parallel_env(**SMALL, intruder_strategy="radial")
+    learner = parallel_env(agents="both", **SMALL)
+    base.reset(seed=3)
+    learner.reset(seed=3)
+    for _ in range(4):
+        base.step({})
+        learner.step({})
+    np.testing.assert_allclose(base.game.intruders, learner.game.intruders)
+    assert parallel_env(**SMALL).possible_agents == ["defender_0", "defender_1", "defender_2"]
+
+
+def test_intruder_actions_name_breaching_points_on_the_reachable_arc():
+    intruders = np.array([[[2.0, 0.0], [0.0, -3.0]]])
+    radial = intruder_headings(intruders, 1.0, np.array([[4, 4]]), 9, True)
+    np.testing.assert_allclose(radial, [[0.0, -np.pi / 2]], atol=1e-12)
+    edge = intruder_headings(intruders, 1.0, np.array([[8, 0]]), 9, True)
+    np.testing.assert_allclose(edge, [[np.arccos(0.5), -np.pi / 2 - np.arccos(1 / 3)]])
+    turned = intruder_headings(intruders, 1.0, np.array([[0.3, 0.0]]), 9, False)
+    np.testing.assert_allclose(turned, [[0.3, -np.pi / 2]])
+
+
+def test_intruders_mode_plays_the_expert_defenders_and_checks_actions():
+    b = batched_env(2, agents="intruders", observation_type="flat", **SMALL)
+    obs = b.reset(seed=0)
+    assert obs["observation"].shape[:2] == (2, 3) and obs["action_mask"].all()
+    _, reward, _, _ = b.step(np.full((2, 3), 4))
+    assert reward.shape == (2,)
+    with pytest.raises(PerimeterDefenseError, match="lie in"):
+        b.step(np.full((2, 3), 9))
+    both = batched_env(2, agents="both", **SMALL)
+    both.reset(seed=0)
+    with pytest.raises(PerimeterDefenseError, match="both"):
+        both.step(np.zeros((2, 3), dtype=np.int64))
+    with pytest.raises(PerimeterDefenseError, match="agents"):
+        parallel_env(agents="spectators")
+
+
+@pytest.mark.parametrize("observation_type", ["dict", "flat"])
+def test_graph_keys_equal_the_pettingzoo_infos(observation_type):
+    games = 3
+    b = batched_env(games, observation_type=observation_type, **SMALL)
+    singles = [parallel_env(observation_type=observation_type, **SMALL) for _ in range(games)]
+    obs = b.reset(seed=11)
+    infos = [e.reset(seed=11 + g)[1] for g, e in enumerate(singles)]
+    for _ in range(6):
+        for g in range(games):
+            for agent, info in infos[g].items():
+                i = int(agent.split("_")[1])
+                np.testing.assert_array_equal(obs["neighbours"][g, i], info["neighbours"])
+                np.testing.assert_array_equal(obs["neighbour_mask"][g, i], info["neighbours"] >= 0)
+        obs, *_ = b.step(np.full((games, 3), b.n_actions - 1))
+        infos = [e.step({})[4] for e in singles]
+    assert obs["neighbours"].dtype == np.int64 and obs["neighbour_mask"].dtype == bool
+
+
+def test_batched_rgb_array_renders_the_chosen_game():
+    b = batched_env(2, render_mode="rgb_array", render_game=1, **SMALL)
+    b.reset(seed=0)
+    frame = b.render()
+    assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
+    single = parallel_env(render_mode="rgb_array", **SMALL)
+    single.reset(seed=1)  # game 1 of a batch drawn with seed 0
+    np.testing.assert_array_equal(frame, single.render())
+    assert b.render(game=0).shape == frame.shape
+    with pytest.raises(PerimeterDefenseError, match="render_game"):
+        batched_env(2, render_game=2)
+    with pytest.raises(PerimeterDefenseError, match="rgb_array"):
+        batched_env(2, render_mode="human")
