@@ -39,7 +39,9 @@ class GraphActor(nn.Module):
         self.n_slots = (layout["intruders"].stop - layout["intruders"].start) // 3
         self.n_neighbours = layout["defender_mask"].stop - layout["defender_mask"].start
         self.rounds = rounds
-        self.slot = nn.Sequential(nn.Linear(4, width), nn.Tanh(), nn.Linear(width, width), nn.Tanh())
+        self.slot = nn.Sequential(
+            nn.Linear(4, width), nn.Tanh(), nn.Linear(width, width), nn.Tanh()
+        )
         self.own = nn.Sequential(nn.Linear(2 * width, width), nn.Tanh())
         self.edge = nn.Sequential(nn.Linear(3 + width, width), nn.Tanh())
         self.update = nn.ModuleList(
