@@ -17,6 +17,7 @@ from perimeter_defense.cli import main
 from perimeter_defense.errors import PerimeterDefenseError
 from perimeter_defense.experiments import evaluation as ev
 from perimeter_defense.experiments import results
+from perimeter_defense.policies.registry import policy_spec
 from perimeter_defense.sim.scenarios import sample_scenario
 
 SMALL = ev.EvaluationConfig.make(
@@ -36,7 +37,7 @@ def test_cells_pair_every_policy_on_the_same_seeded_scenarios():
     by_policy = {p: [(c.team_size, c.seed) for c in cells if c.policy == p] for p in SMALL.policies}
     assert len({tuple(v) for v in by_policy.values()}) == 1
     assert {c.rules.game.replan_every for c in cells if c.policy == "expert"} == {
-        ev.DEFAULT_REPLAN_EVERY["expert"]
+        policy_spec("expert").replan_every
     }
     assert {c.rules.game.replan_every for c in cells if c.policy == "random"} == {1}
     assert len({c.key for c in cells}) == len(cells)
@@ -87,7 +88,7 @@ def test_evaluate_writes_tidy_results_and_the_resolved_configuration(tmp_path):
         (c.policy, c.team_size, c.trial) for c in ev.make_cells(SMALL)
     ]
     config = json.loads((tmp_path / "config.json").read_text())
-    assert config["evaluation"]["replan_every"]["expert"] == ev.DEFAULT_REPLAN_EVERY["expert"]
+    assert config["evaluation"]["replan_every"]["expert"] == policy_spec("expert").replan_every
     assert config["game"]["intruder_strategy"] == "matched"
     # serial in this process gives the same rows as the process pool
     serial = ev.evaluate(SMALL, None, workers=1, progress=False)
@@ -233,7 +234,7 @@ def test_replanning_every_few_steps_gives_the_same_captures(policy, games):
     """Under equilibrium play a matched pair's payoff stays constant (paper section 3.5) and
     the game re-plans at every event, so the evaluation default agrees with re-planning at
     every step (measured: expert 20/20 and greedy 20/20 games identical at N = 10)."""
-    k = ev.DEFAULT_REPLAN_EVERY[policy]
+    k = policy_spec(policy).replan_every
     every = [
         ev.run_cell(ev.Cell.make(policy, 10, s, replan_every=1))["captures"] for s in range(games)
     ]

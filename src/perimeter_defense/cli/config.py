@@ -93,7 +93,7 @@ def run_record_options(command: str, data: dict[str, Any]) -> dict[str, Any]:
 
 
 def _evaluate_options(data: dict[str, Any]) -> dict[str, Any]:
-    from perimeter_defense.experiments.evaluation import DEFAULT_REPLAN_EVERY
+    from perimeter_defense.policies.registry import policy_spec
 
     unknown = set(data) - {"evaluation", "run", *_DERIVED_EVALUATE}
     if unknown:
@@ -112,7 +112,7 @@ def _evaluate_options(data: dict[str, Any]) -> dict[str, Any]:
             raise PerimeterDefenseError(
                 f"evaluation policies must be a list of names; got {shown(policies)}"
             )
-        defaults = {p: DEFAULT_REPLAN_EVERY.get(p, 1) for p in policies}
+        defaults = {p: policy_spec(p).replan_every for p in policies}
         if replan == defaults:
             options.pop("replan_every")
         elif len(set(replan.values())) == 1:

@@ -141,7 +141,7 @@ def add_game_options(parser: argparse.ArgumentParser) -> None:
         "--replan-every",
         type=positive_int,
         default=None,
-        help="re-run the policy every this many steps and at every event (default: 1)",
+        help="re-run the policy every this many steps and at every event (default: the policy's own: 10 for expert, greedy, gnn and mlp, 1 for the others)",
     )
 
 
@@ -187,10 +187,11 @@ def add_negotiate_option(parser: Any) -> None:
 def with_negotiated(policies: Sequence[str]) -> tuple[str, ...]:
     """``policies`` and, after them, ``NAME+negotiate`` for each decentralised one."""
     from perimeter_defense.policies.negotiated import NEGOTIATE_SUFFIX
+    from perimeter_defense.policies.registry import is_known, policy_spec
 
     out = list(policies)
     for name in policies:
-        if name != "expert" and not name.endswith(NEGOTIATE_SUFFIX):
+        if is_known(name) and policy_spec(name).negotiable and not name.endswith(NEGOTIATE_SUFFIX):
             spec = f"{name}{NEGOTIATE_SUFFIX}"
             if spec not in out:
                 out.append(spec)

@@ -194,16 +194,13 @@ def _check_outputs(args: argparse.Namespace) -> None:
 
 
 def _make_policy(args: argparse.Namespace):
-    import inspect
-
-    from perimeter_defense.policies.registry import make_policy, policy_factory, split_spec
+    from perimeter_defense.policies.registry import make_policy, policy_spec, split_spec
 
     name, _ = split_spec(args.policy)
     negotiate = args.negotiate or args.policy != name
     if args.checkpoint is None:
         return make_policy(name, negotiate=negotiate)
-    factory = policy_factory(name)
-    if "checkpoint" not in inspect.signature(factory).parameters:
+    if not policy_spec(name).learned:
         raise PerimeterDefenseError(
             f"--checkpoint applies to the learned policies, not --policy {name}"
         )
@@ -218,7 +215,12 @@ def run_simulate(args: argparse.Namespace) -> int:
     from perimeter_defense.policies.rollout import play
     from perimeter_defense.sim.scenarios import load_scenario, sample_scenario, save_scenario
 
-    rules = build_rules(args)
+    from perimeter_defense.policies.registry import policy_spec
+
+    # no --replan-every: the policy's own interval (the registry's)
+    rules = build_rules(
+        args, replan_every=args.replan_every or policy_spec(args.policy).replan_every
+    )
     config = rules.game
     policy = _make_policy(args)
     if args.scenario is not None:

@@ -247,15 +247,14 @@ def evaluation_section(quick: bool, team_size: int | None = None) -> Figures:
     cells at N = 20 and N = 100 (see :func:`_sweep_projection`).
     """
     from perimeter_defense.experiments.evaluation import (
-        DEFAULT_REPLAN_EVERY,
         Cell,
         run_cell,
         warm_up,
     )
-    from perimeter_defense.learn import learned  # noqa: F401  (registers gnn and mlp)
+    from perimeter_defense.policies.registry import policy_spec
 
     n = EVALUATION_SIZE[_mode(quick)] if team_size is None else team_size
-    every = DEFAULT_REPLAN_EVERY["expert"]
+    every = policy_spec("expert").replan_every
     warm_up()
     run_cell(Cell.make("gnn", 3, 0, t_max=0.05))  # load torch and the network once
 

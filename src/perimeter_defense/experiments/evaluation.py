@@ -43,7 +43,13 @@ from perimeter_defense.io import (
     sha256_file,
 )
 from perimeter_defense.learn.paths import default_checkpoint
-from perimeter_defense.policies.registry import is_known, make_policy, policy_names, split_spec
+from perimeter_defense.policies.registry import (
+    is_known,
+    make_policy,
+    policy_names,
+    policy_spec,
+    split_spec,
+)
 from perimeter_defense.policies.rollout import play
 from perimeter_defense.sim.rules import Rules
 from perimeter_defense.sim.scenarios import sample_scenario
@@ -52,12 +58,6 @@ from perimeter_defense.sim.scenarios import sample_scenario
 PAPER_SIZES = (2, 4, 6, 8, 10, 20, 40, 60, 80, 100)
 #: Policies of the paper's sweep.
 PAPER_POLICIES = ("expert", "gnn", "gnn-paper", "greedy", "random", "mlp", "mlp-paper")
-#: Re-planning interval per policy when none is given (others: every step). Under equilibrium
-#: play a matched pair's payoff stays constant (paper section 3.5), so the expert's matching and
-#: greedy's lowest-payoff choice only change at a capture or an intrusion, where the game
-#: re-plans anyway; ``tests/test_evaluation.py`` checks the captures equal those of re-planning
-#: at every step. The random policy is left at 1: fewer draws would change its random stream.
-DEFAULT_REPLAN_EVERY = {"expert": 10, "greedy": 10}
 
 
 @dataclass(frozen=True)
@@ -134,7 +134,8 @@ class Cell:
         n = max(self.team_size, 1)
         m = self.n_intruders if self.n_intruders is not None else n
         length = self.radius if self.radius is not None else math.sqrt(n / 10)
-        weight = 2.0 if self.policy.split("+")[0] in ("expert", *LEARNED_POLICIES) else 1.0
+        spec = policy_spec(self.policy)
+        weight = 2.0 if spec.learned or spec.information == "state" else 1.0
         return weight * (n + m + n * m / 10) * length / self.rules.game.replan_every**0.5
 
 
@@ -151,7 +152,7 @@ class EvaluationConfig:
     seed: int = 0
     """Trial t uses seed + t."""
     replan_every: int | None = None
-    """Re-planning interval of every policy; default per policy, DEFAULT_REPLAN_EVERY or 1."""
+    """Re-planning interval of every policy; default each policy's own (the registry's)."""
     radius: float | None = None
     """Dome radius for every size; default sqrt(N / N_def)."""
     checkpoints: dict[str, str] = field(default_factory=dict)
@@ -206,7 +207,7 @@ class EvaluationConfig:
         """Re-planning interval of ``policy`` in this sweep."""
         if self.replan_every is not None:
             return self.replan_every
-        return DEFAULT_REPLAN_EVERY.get(policy, 1)
+        return policy_spec(policy).replan_every
 
     def to_json(self) -> dict[str, Any]:
         """The configuration as a JSON-ready dict, defaults resolved."""
@@ -230,15 +231,11 @@ class EvaluationConfig:
         }
 
 
-#: Policies that play a checkpoint file.
-LEARNED_POLICIES = ("gnn", "gnn-paper", "mlp", "mlp-paper")
-
-
 def _checkpoint_fingerprint(policy: str, checkpoint: str | None) -> str | None:
     """SHA-256 of the checkpoint a learned policy plays; ``None`` for other policies or a
     missing file (which :func:`check_policies` reports before any game)."""
     policy = split_spec(policy)[0]
-    if policy not in LEARNED_POLICIES:
+    if not policy_spec(policy).learned:
         return None
     path = Path(checkpoint) if checkpoint else default_checkpoint(policy)
     try:

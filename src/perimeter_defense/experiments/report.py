@@ -29,7 +29,6 @@ from perimeter_defense.errors import PerimeterDefenseError
 from perimeter_defense.experiments import figures as F
 from perimeter_defense.experiments.claims import check_claims
 from perimeter_defense.experiments.evaluation import (
-    DEFAULT_REPLAN_EVERY,
     PAPER_POLICIES,
     PAPER_SIZES,
     Cell,
@@ -45,7 +44,7 @@ from perimeter_defense.experiments.tables import (
     tables_markdown,
 )
 from perimeter_defense.io import atomic_path, atomic_write_text
-from perimeter_defense.policies.registry import make_policy
+from perimeter_defense.policies.registry import make_policy, policy_spec
 from perimeter_defense.sim.game import Game
 from perimeter_defense.sim.presets import preset_options
 from perimeter_defense.sim.scenarios import radius_for, sample_scenario
@@ -344,7 +343,7 @@ def _cell(run: _Run, policy: str, n: int, seed: int, **options: Any) -> Cell:
         policy,
         n,
         seed,
-        replan_every=DEFAULT_REPLAN_EVERY.get(policy, 1),
+        replan_every=policy_spec(policy).replan_every,
         checkpoint=run.checkpoints.get(policy),
         preset=run.config.preset,
         **options,

@@ -27,8 +27,8 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from perimeter_defense.errors import PerimeterDefenseError
-from perimeter_defense.experiments.evaluation import DEFAULT_REPLAN_EVERY, _one_torch_thread
-from perimeter_defense.policies.registry import make_policy
+from perimeter_defense.experiments.evaluation import _one_torch_thread
+from perimeter_defense.policies.registry import make_policy, policy_spec
 from perimeter_defense.policies.rollout import play
 from perimeter_defense.sim.game import GameConfig
 from perimeter_defense.sim.quadrotor import (
@@ -98,7 +98,7 @@ def robot_study(
     rows: list[dict[str, Any]] = []
     for size in config.sizes:
         for policy in config.policies:
-            replan = DEFAULT_REPLAN_EVERY.get(policy, 1)
+            replan = policy_spec(policy).replan_every
             for eps in config.capture_radii:
                 for dynamics in ("point", "quadrotor"):
                     game = GameConfig(
@@ -122,7 +122,7 @@ def robot_study(
                 defender_speed=speed,
                 intruder_speed=speed,
                 capture_radius=config.game_speed_radius,
-                replan_every=DEFAULT_REPLAN_EVERY.get("expert", 1),
+                replan_every=policy_spec("expert").replan_every,
                 defender_dynamics=dynamics,
             )
             summary, wall = _play("expert", 10, config.trials, config.seed, game)

@@ -455,10 +455,11 @@ class CoordinationPolicy(Policy):
             table in the documentation).
         commit: keep a winning pursuit (ablation only; default False).
         threads: PyTorch intra-op threads (None: leave PyTorch's setting).
-        decide_every: the network runs at most once every this many steps (its decision
-            rate: 1 is 100 Hz at ``dt = 0.01``). Asked again before that (after a capture
-            or an intrusion), each defender takes the argmax of its last logits over the
-            candidates still alive: the network's own ranking, no new message rounds.
+        decide_every: the network runs at most once every this many steps, its decision
+            rate (default: the game's ``replan_every``; 10 steps is 10 Hz at ``dt = 0.01``).
+            Asked again before that (after a capture or an intrusion), each defender takes
+            the argmax of its last logits over the candidates still alive: the network's
+            own ranking, no new message rounds.
     """
 
     name = "gnn"
@@ -469,9 +470,11 @@ class CoordinationPolicy(Policy):
         allow_hold: bool = False,
         commit: bool = False,
         threads: int | None = 1,
-        decide_every: int = 1,
+        decide_every: int | None = None,
     ) -> None:
-        if isinstance(decide_every, bool) or not isinstance(decide_every, int) or decide_every < 1:
+        if decide_every is not None and (
+            isinstance(decide_every, bool) or not isinstance(decide_every, int) or decide_every < 1
+        ):
             raise PerimeterDefenseError(
                 f"decide_every must be an integer >= 1; got {decide_every!r}"
             )
@@ -510,7 +513,8 @@ class CoordinationPolicy(Policy):
         if game.defenders.shape[1] == 0 or game.intruders.shape[1] == 0:
             return np.full(game.defender_alive.shape, -1, dtype=np.int64)  # nothing to decide
         now = int(game.steps.max())
-        if self._last is not None and now - self._last[2] < self.decide_every:
+        every = self.decide_every or game.config.replan_every
+        if self._last is not None and now - self._last[2] < every:
             logits, candidates, _ = self._last
             b, n, f = candidates.shape
             alive = (candidates >= 0) & game.intruder_alive[
@@ -552,7 +556,7 @@ class NoCommunicationPolicy(CoordinationPolicy):
         allow_hold: bool = False,
         commit: bool = False,
         threads: int | None = 1,
-        decide_every: int = 1,
+        decide_every: int | None = None,
     ) -> None:
         if checkpoint is None:
             checkpoint = default_checkpoint("mlp")

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import importlib
 from collections.abc import Callable
+from dataclasses import dataclass, replace
 from typing import Any
 
 from perimeter_defense.errors import PerimeterDefenseError
@@ -20,21 +21,83 @@ from perimeter_defense.policies.negotiated import NEGOTIATE_SUFFIX, NegotiatedPo
 
 PolicyFactory = Callable[..., Policy]
 
-#: Policies by name: a factory, or an entry point ``"module:attribute"`` imported on first use.
-POLICIES: dict[str, PolicyFactory | str] = {
-    "expert": ExpertPolicy,
-    "greedy": GreedyPolicy,
-    "random": RandomPolicy,
-    "gnn": "perimeter_defense.learn.coordination:CoordinationPolicy",
-    "gnn-paper": "perimeter_defense.learn.learned:PaperGNNPolicy",
-    "mlp": "perimeter_defense.learn.coordination:NoCommunicationPolicy",
-    "mlp-paper": "perimeter_defense.learn.learned:PaperMLPPolicy",
+
+@dataclass(frozen=True)
+class PolicySpec:
+    """What callers need to know of a registered policy, so none of them tests its name."""
+
+    factory: PolicyFactory | str
+    """Constructor, or an entry point ``"module:attribute"`` imported on first use."""
+    information: str = "local"
+    """``"state"``: the whole game (centralised); ``"local"``: its own perception and its
+    neighbours' messages (decentralised)."""
+    learned: bool = False
+    """Plays a trained network."""
+    checkpoint: str | None = None
+    """Kind of checkpoint it plays (``"coordination"`` or ``"paper"``), None for none."""
+    replan_every: int = 1
+    """Default re-planning interval in steps (a plan is also re-made at every event)."""
+    description: str = ""
+
+    @property
+    def negotiable(self) -> bool:
+        """Whether ``+negotiate`` applies: every decentralised policy may be given it."""
+        return self.information == "local"
+
+
+#: Policies by name. Re-planning: under equilibrium play a matched pair's payoff stays
+#: constant (paper section 3.5), so the expert's matching and greedy's lowest-payoff choice
+#: change only at a capture or an intrusion, where the game re-plans anyway (a test checks the
+#: captures equal those of re-planning every step); gnn and mlp decide at 10 Hz (the decision
+#: rate study in the documentation); random stays at 1, fewer draws would change its stream.
+POLICIES: dict[str, PolicySpec | PolicyFactory | str] = {
+    "expert": PolicySpec(
+        ExpertPolicy, "state", replan_every=10, description="centralised maximum matching"
+    ),
+    "greedy": PolicySpec(GreedyPolicy, replan_every=10, description="lowest payoff in K hops"),
+    "random": PolicySpec(RandomPolicy, description="a random intruder in K hops"),
+    "gnn": PolicySpec(
+        "perimeter_defense.learn.coordination:CoordinationPolicy",
+        learned=True,
+        checkpoint="coordination",
+        replan_every=10,
+        description="learned coordination: message passing trained by DAgger",
+    ),
+    "gnn-paper": PolicySpec(
+        "perimeter_defense.learn.learned:PaperGNNPolicy",
+        learned=True,
+        checkpoint="paper",
+        description="the paper's GNN, argmax every step",
+    ),
+    "mlp": PolicySpec(
+        "perimeter_defense.learn.coordination:NoCommunicationPolicy",
+        learned=True,
+        checkpoint="coordination",
+        replan_every=10,
+        description="the gnn recipe without messages",
+    ),
+    "mlp-paper": PolicySpec(
+        "perimeter_defense.learn.learned:PaperMLPPolicy",
+        learned=True,
+        checkpoint="paper",
+        description="the paper's MLP baseline",
+    ),
 }
 
 
-def register_policy(name: str, factory: PolicyFactory | str) -> None:
-    """Add a policy to the registry under ``name`` (a factory or a ``"module:attribute"``)."""
-    POLICIES[name] = factory
+def register_policy(name: str, factory: PolicySpec | PolicyFactory | str, **traits: Any) -> None:
+    """Add a policy to the registry under ``name`` (a spec, or a factory or entry point
+    with the :class:`PolicySpec` fields as keywords)."""
+    POLICIES[name] = factory if isinstance(factory, PolicySpec) else PolicySpec(factory, **traits)
+
+
+def policy_spec(name: str) -> PolicySpec:
+    """The spec of a registered policy or of a spec string such as ``greedy+negotiate``."""
+    base = split_spec(name)[0]
+    if base not in POLICIES:
+        raise PerimeterDefenseError(f"unknown policy {base!r}; choose one of {', '.join(POLICIES)}")
+    entry = POLICIES[base]
+    return entry if isinstance(entry, PolicySpec) else PolicySpec(entry)
 
 
 def policy_names() -> list[str]:
@@ -56,9 +119,8 @@ def is_known(spec: str) -> bool:
 
 def policy_factory(name: str) -> PolicyFactory:
     """The constructor registered as ``name``, importing its module if it is an entry point."""
-    if name not in POLICIES:
-        raise PerimeterDefenseError(f"unknown policy {name!r}; choose one of {', '.join(POLICIES)}")
-    factory = POLICIES[name]
+    spec = policy_spec(name)
+    factory = spec.factory
     if isinstance(factory, str):
         module, _, attribute = factory.partition(":")
         try:
@@ -69,7 +131,7 @@ def policy_factory(name: str) -> PolicyFactory:
             raise PerimeterDefenseError(
                 f"policy {name!r} needs PyTorch, which is not installed"
             ) from None
-        POLICIES[name] = factory
+        POLICIES[name] = replace(spec, factory=factory)
     return factory
 
 
@@ -87,5 +149,9 @@ def make_policy(name: str, negotiate: bool = False, **options: Any) -> Policy:
         reason = str(exc).split("__init__() ")[-1]
         raise PerimeterDefenseError(f"bad options for policy {base!r}: {reason}") from None
     if negotiate or suffixed:
+        if not policy_spec(base).negotiable:
+            raise PerimeterDefenseError(
+                f"{base} is centralised: --negotiate applies to decentralised policies only"
+            )
         policy = NegotiatedPolicy(policy)
     return policy
