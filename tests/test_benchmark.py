@@ -180,3 +180,19 @@ def test_sweep_projection_reproduces_its_model():
     at_gnn = len(PAPER_POLICIES) - 2
     expected = 10 * sum(at_gnn * seconds(n, *gnn) + 2 * seconds(n, *expert) for n in PAPER_SIZES)
     assert total == pytest.approx(expected)
+
+
+def test_large_section_plays_whole_games_of_every_policy():
+    """The --large section at a small size: one whole game per policy, two-thread gnn."""
+    from perimeter_defense.experiments.benchmark import LARGE_SECTIONS, run_benchmarks
+    from perimeter_defense.experiments.benchmark_games import large_section
+
+    figures = large_section(False, n=6, policies=("gnn", "expert", "random"))
+    for policy in ("gnn", "expert", "random"):
+        assert figures[f"{policy}_n6_steps"] > 0
+        assert 0 <= figures[f"{policy}_n6_captures"] <= 6
+        assert figures[f"{policy}_n6_game_s"] > 0
+    assert figures["gnn_n6_two_threads_speedup"] > 0
+    assert [s.name for s in LARGE_SECTIONS] == ["large"]
+    with pytest.raises(PerimeterDefenseError, match="unknown benchmark section"):
+        run_benchmarks(quick=True, sections=["large"], large=True)  # never with --quick

@@ -102,6 +102,12 @@ def add_benchmark(sub: argparse._SubParsersAction) -> None:
         "--quick", action="store_true", help="smaller sizes, a few seconds (default: off)"
     )
     p.add_argument(
+        "--large",
+        action="store_true",
+        help="also play one whole 1000-vs-1000 game per policy (tens of minutes; ignored "
+        "with --quick; default: off)",
+    )
+    p.add_argument(
         "--json",
         default=None,
         metavar="FILE.json",
@@ -113,7 +119,7 @@ def run_benchmark(args: argparse.Namespace) -> int:
     from perimeter_defense.experiments import benchmark
 
     check_output_suffix(args.json, ".json", "--json")
-    report = benchmark.run_benchmarks(quick=args.quick)
+    report = benchmark.run_benchmarks(quick=args.quick, large=args.large)
     print(benchmark.format_report(report))
     if args.json:
         benchmark.write_report(report, args.json)

@@ -141,7 +141,8 @@ def add_game_options(parser: argparse.ArgumentParser) -> None:
         "--replan-every",
         type=positive_int,
         default=None,
-        help="re-run the policy every this many steps and at every event (default: the policy's own: 10 for expert, greedy, gnn and mlp, 1 for the others)",
+        help="re-run the policy every this many steps and at every event (default: the "
+        "policy's own: 10 for expert, greedy, gnn and mlp, 1 for the others)",
     )
 
 

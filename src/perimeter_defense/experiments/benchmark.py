@@ -24,6 +24,7 @@ import numpy as np
 
 from perimeter_defense.errors import PerimeterDefenseError
 from perimeter_defense.experiments.benchmark_env import SECTION as ENV_SECTION
+from perimeter_defense.experiments.benchmark_games import LARGE_SIZE, large_section
 from perimeter_defense.experiments.benchmark_learning import (
     datagen_section,
     evaluation_section,
@@ -110,6 +111,30 @@ SECTIONS: list[Section] = [
 ]
 
 
+#: Sections run only when asked for (``--large``): whole games at large N, minutes each.
+LARGE_SECTIONS: list[Section] = [
+    Section(
+        "large",
+        f"whole {LARGE_SIZE}-vs-{LARGE_SIZE} games, one per policy at its default re-planning,"
+        " one core; gnn also on two threads",
+        large_section,
+        (
+            Target(f"gnn_n{LARGE_SIZE}_game_s", 120.0, False, "one gnn game at N = 1000", "s"),
+            Target(
+                f"expert_n{LARGE_SIZE}_game_s", 300.0, False, "one expert game at N = 1000", "s"
+            ),
+            Target(
+                f"gnn_n{LARGE_SIZE}_two_threads_speedup",
+                1.6,
+                True,
+                "gnn game, two threads vs one",
+                "x",
+            ),
+        ),
+    ),
+]
+
+
 def register_section(section: Section) -> None:
     """Add ``section`` to :data:`SECTIONS` (replacing one of the same name)."""
     for k, existing in enumerate(SECTIONS):
@@ -141,12 +166,15 @@ def _machine() -> dict[str, object]:
     }
 
 
-def run_benchmarks(quick: bool = False, sections: list[str] | None = None) -> dict:
+def run_benchmarks(
+    quick: bool = False, sections: list[str] | None = None, large: bool = False
+) -> dict:
     """Run the benchmark sections and check their targets.
 
     Args:
         quick: smaller sizes (a few seconds per section).
         sections: names of the sections to run; default all of :data:`SECTIONS`.
+        large: also run :data:`LARGE_SECTIONS` (whole games at large N; not with ``quick``).
 
     Returns:
         ``{"quick", "started", "finished", "machine", "sections": {name: figures},
@@ -154,13 +182,14 @@ def run_benchmarks(quick: bool = False, sections: list[str] | None = None) -> di
         "targets": [{"section", "figure", "label", "value", "threshold", "at_least",
         "unit", "passed"}]}``, JSON-ready.
     """
-    chosen = SECTIONS if sections is None else [s for s in SECTIONS if s.name in sections]
+    available = SECTIONS + (LARGE_SECTIONS if large and not quick else [])
+    chosen = available if sections is None else [s for s in available if s.name in sections]
     if sections is not None:
-        unknown = sorted(set(sections) - {s.name for s in SECTIONS})
+        unknown = sorted(set(sections) - {s.name for s in available})
         if unknown:
             raise PerimeterDefenseError(
                 f"unknown benchmark section {unknown[0]!r}; choose from "
-                f"{', '.join(s.name for s in SECTIONS)}"
+                f"{', '.join(s.name for s in available)}"
             )
     report: dict = {
         "quick": quick,
@@ -210,7 +239,7 @@ def format_report(report: dict) -> str:
         f"benchmark{' (quick)' if report.get('quick') else ''}, {report.get('started', '')}, "
         f"{machine.get('cpu_count', '?')} CPUs, load {machine.get('load_average_1min', '?')}"
     ]
-    descriptions = {s.name: s.description for s in SECTIONS}
+    descriptions = {s.name: s.description for s in SECTIONS + LARGE_SECTIONS}
     for name, figures in report["sections"].items():
         seconds = report.get("seconds", {}).get(name)
         lines.append("")

@@ -1,0 +1,72 @@
+"""Whole games at large N: wall time, steps and captures of one game per policy.
+
+The per-step figures of :mod:`~perimeter_defense.experiments.benchmark_scaling` time one
+step at the costliest state; a user waits for whole games, whose cost also depends on how
+often each policy re-plans (every event included) and how the state thins out. Each
+policy plays the same seeded ``N``-vs-``N`` game at its registry re-planning interval, on
+one core; the shipped ``gnn`` is also played with two threads (numba and PyTorch) to give
+the speed-up of both cores on one game.
+
+``perimeter-defense benchmark --large`` runs it (off by default and in ``--quick``: one
+1000-vs-1000 game takes minutes per policy).
+"""
+
+from __future__ import annotations
+
+import time
+
+from perimeter_defense.experiments.measure import Figures
+
+#: Team size and policies of the large section.
+LARGE_SIZE = 1000
+LARGE_POLICIES = ("gnn", "mlp", "greedy", "random", "gnn-paper", "expert")
+
+
+def _threads(count: int) -> None:
+    import numba
+    import torch
+
+    numba.set_num_threads(min(count, numba.config.NUMBA_NUM_THREADS))  # type: ignore[attr-defined]
+    torch.set_num_threads(count)
+
+
+def game_wall(policy: str, n: int, seed: int = 0, threads: int = 1) -> dict[str, float]:
+    """Seconds, steps and captures of one ``n``-vs-``n`` game of ``policy``."""
+    from perimeter_defense.policies.registry import make_policy, policy_spec
+    from perimeter_defense.policies.rollout import play
+    from perimeter_defense.sim.game import GameConfig
+    from perimeter_defense.sim.scenarios import sample_scenario
+
+    _threads(threads)
+    built = make_policy(policy, threads=None) if policy_spec(policy).learned else None
+    scenario = sample_scenario(n, seed=seed)
+    config = GameConfig(replan_every=policy_spec(policy).replan_every)
+    start = time.perf_counter()
+    result = play(scenario, built or make_policy(policy), config, seed=seed)
+    seconds = time.perf_counter() - start
+    _threads(1)
+    return {
+        "game_s": seconds,
+        "steps": float(result.steps[0]),
+        "captures": float(result.captures[0]),
+        "ms_per_step": 1e3 * seconds / max(int(result.steps[0]), 1),
+    }
+
+
+def large_section(
+    quick: bool, n: int = LARGE_SIZE, policies: tuple[str, ...] = LARGE_POLICIES
+) -> Figures:
+    """Benchmark section: one whole game per policy at team size ``n``, and ``gnn`` on two
+    threads against one."""
+    from perimeter_defense.experiments.evaluation import warm_up
+
+    warm_up()
+    figures: Figures = {}
+    for policy in policies:
+        for key, value in game_wall(policy, n).items():
+            figures[f"{policy}_n{n}_{key}"] = value
+    if "gnn" in policies:
+        two = game_wall("gnn", n, threads=2)
+        figures[f"gnn_n{n}_two_threads_game_s"] = two["game_s"]
+        figures[f"gnn_n{n}_two_threads_speedup"] = figures[f"gnn_n{n}_game_s"] / two["game_s"]
+    return figures
