@@ -16,6 +16,10 @@ against ``random`` on the same games, game by game::
     python examples/mappo_torchrl.py --minutes 20 --out docs/mappo           # the doc's run
     python examples/mappo_torchrl.py --agents both --minutes 10 --out docs/selfplay
     python examples/mappo_torchrl.py --quick --out /tmp/mappo                # seconds
+    python examples/mappo_torchrl.py --evaluate docs/mappo/actor.pt --out docs/mappo
+
+``--evaluate`` loads a saved actor and writes ``eval.json``: its captures game by game against
+``random``'s, with argmax and with drawn actions.
 
 Outputs in ``--out``: ``log.json`` (settings, curve, final table, per-game captures),
 ``curve.png``, ``actor.pt``. Needs the ``rl`` extra (``pip install -e ".[rl]"``).
@@ -303,6 +307,34 @@ def plot(log: dict, path: Path) -> None:
     plt.close(fig)
 
 
+def evaluate_saved(args: argparse.Namespace) -> dict:
+    """``eval.json``: a saved actor against ``random`` on the held-out games, both ways."""
+    torch.set_num_threads(args.threads)
+    env = torchrl_env(
+        num_envs=1, n_defenders=args.n, replan_every=args.replan_every, agents=args.agents
+    )
+    nets = {g: p["net"] for g, p in build(args, env).items()}
+    for group, state in torch.load(args.evaluate, weights_only=True).items():
+        nets[group].load_state_dict(state)
+    baseline = random_captures(args)
+    out: dict = {
+        "settings": {k: str(v) for k, v in vars(args).items()},
+        "random": {"fraction_caught": float(baseline.mean() / args.n)},
+    }
+    for label, sample in (("argmax", False), ("sampled", True)):
+        args.sample = sample
+        learned = evaluate(nets, args)
+        out[label] = {
+            "fraction_caught": float(learned.mean() / args.n),
+            "paired": paired(learned, baseline),
+            "per_game": learned.tolist(),
+        }
+    out["per_game_random"] = baseline.tolist()
+    (args.out / "eval.json").write_text(json.dumps(out, indent=2))
+    print(json.dumps({k: out[k]["fraction_caught"] for k in ("random", "argmax", "sampled")}))
+    return out
+
+
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--n", type=int, default=10, help="defenders (= intruders)")
@@ -333,12 +365,15 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--quick", action="store_true", help="a few seconds, tiny sizes")
     parser.add_argument("--out", type=Path, default=Path("mappo-out"))
+    parser.add_argument("--evaluate", type=Path, default=None, help="a saved actor.pt: evaluate")
     args = parser.parse_args(argv)
     if args.quick:
         args.n, args.envs, args.horizon, args.iterations = 3, 4, 8, 2
         args.eval_games, args.eval_every, args.minibatch, args.epochs = 4, 0.0, 16, 1
         args.width = 16
     args.out.mkdir(parents=True, exist_ok=True)
+    if args.evaluate is not None:
+        return evaluate_saved(args)
     run = train(args)
     learned = evaluate(run["nets"], args)
     baseline = random_captures(args)

@@ -96,6 +96,10 @@ def test_quick_mappo_example_trains(tmp_path, extra):
     )
     assert (tmp_path / "curve.png").exists() and (tmp_path / "log.json").exists()
     assert np.isfinite(log["train_seconds"])
+    saved = module.main(
+        ["--quick", "--out", str(tmp_path), "--evaluate", str(tmp_path / "actor.pt"), *extra]
+    )
+    assert len(saved["sampled"]["per_game"]) == 4 and (tmp_path / "eval.json").exists()
 
 
 def test_graph_actor_uses_the_neighbours():
