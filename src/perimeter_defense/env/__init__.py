@@ -7,6 +7,11 @@
 - :func:`torchrl_env`: the batched env as a TorchRL ``EnvBase`` with batch size ``[B]``
   (:mod:`perimeter_defense.env_torchrl`, imported only when called: this package stays free
   of PyTorch).
+- :mod:`perimeter_defense.env.benchmarl`: the BenchMARL task (imported on demand, with the
+  ``benchmarl`` extra).
+
+The PettingZoo env is a view of a batched env of one game: one engine steps every one of
+them. Option ``agents`` makes the defenders, the intruders or both teams the agents.
 """
 
 from __future__ import annotations
@@ -16,7 +21,7 @@ from typing import Any
 
 from perimeter_defense.env.batched import BatchedEnv, batched_env
 from perimeter_defense.env.layout import OBSERVATION_TYPES, flat_layout
-from perimeter_defense.env.options import ACTION_TYPES, OPTIONS
+from perimeter_defense.env.options import ACTION_TYPES, AGENT_MODES, OPTIONS
 from perimeter_defense.env.parallel import PerimeterDefenseEnv, env, parallel_env, raw_env
 
 
@@ -32,6 +37,7 @@ def torchrl_env(num_envs: int = 64, **options: Any) -> Any:
 
 __all__ = [
     "ACTION_TYPES",
+    "AGENT_MODES",
     "OBSERVATION_TYPES",
     "OPTIONS",
     "BatchedEnv",
