@@ -147,7 +147,9 @@ def test_sized_config_keeps_every_sweep_within_the_given_sizes():
     assert cfg.radius_team_size == 6 and cfg.study_sizes == (2, 4, 6)
     assert cfg.study_trials == 2 and cfg.radius_trials == 2
     paper = report.sized_config("full")
-    assert paper.sizes == (2, 4, 6, 8, 10, 20, 40, 60, 80, 100, 200, 500, 1000)
+    assert paper.sizes == (2, 4, 6, 8, 10, 20, 40, 60, 80, 100)
+    assert paper.large == ((200, 10), (500, 5), (1000, 3))
+    assert "expert" in paper.large_policies and "gnn+negotiate" in paper.large_policies
     assert paper.trials == 10
     assert paper.snapshot_sizes == (6, 20, 100) and paper.radius_team_size == 40
     with pytest.raises(PerimeterDefenseError, match="mode"):

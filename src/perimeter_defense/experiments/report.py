@@ -44,12 +44,17 @@ from perimeter_defense.experiments.tables import (
     tables_markdown,
 )
 from perimeter_defense.io import atomic_path, atomic_write_text
-from perimeter_defense.policies.registry import make_policy, policy_spec
+from perimeter_defense.policies.registry import make_policy, policy_spec, split_spec
 from perimeter_defense.sim.game import Game
 from perimeter_defense.sim.presets import preset_options
 from perimeter_defense.sim.scenarios import radius_for, sample_scenario
 
 MODES = ("quick", "full")
+
+#: Large sizes of ``reproduce --full`` and their paired games: (N, games).
+LARGE_SWEEP = ((200, 10), (500, 5), (1000, 3))
+#: Policies played at the large sizes.
+LARGE_POLICIES = ("expert", "gnn", "gnn+negotiate", "mlp", "gnn-paper", "greedy", "random")
 
 
 @dataclass(frozen=True)
@@ -66,6 +71,11 @@ class ReproduceConfig:
     """Trial t uses seed + t."""
     policies: tuple[str, ...] = PAPER_POLICIES
     """Policies of the main sweep; unavailable learned ones are reported and skipped."""
+    large: tuple[tuple[int, int], ...] = ()
+    """Large team sizes added to the main sweep, each with its own number of paired games
+    (full: ``LARGE_SWEEP``), played by ``large_policies``."""
+    large_policies: tuple[str, ...] = LARGE_POLICIES
+    """Policies of the large sizes (the expert beside every learned row)."""
     snapshot_sizes: tuple[int, ...] = (6, 20, 100)
     """Team sizes of the top views (Figure 6)."""
     endgame_size: int = 20
@@ -130,6 +140,13 @@ class ReproduceConfig:
         ):
             if getattr(self, name) < 1:
                 raise PerimeterDefenseError(f"{name} must be at least 1; got {getattr(self, name)}")
+        object.__setattr__(self, "large", tuple((int(n), int(g)) for n, g in self.large))
+        for n, games in self.large:
+            if n < 1 or games < 1 or n in self.sizes:
+                raise PerimeterDefenseError(
+                    f"large sizes need N >= 1 outside sizes and games >= 1; got ({n}, {games})"
+                )
+        object.__setattr__(self, "large_policies", tuple(self.large_policies))
         if any(r <= 0 or not math.isfinite(r) for r in self.radius_factors):
             raise PerimeterDefenseError(
                 f"radius_factors must be positive; got {self.radius_factors}"
@@ -165,8 +182,8 @@ def sized_config(
     base = ReproduceConfig(mode=mode, seed=seed, preset=preset)
     if mode == "quick":
         base = replace(base, **QUICK_SETTINGS)
-    else:  # the sparse path makes large teams affordable: N = 200, 500, 1000 join the sweep
-        base = replace(base, sizes=PAPER_SIZES + (200, 500, 1000))
+    else:  # large teams join the sweep, with fewer games where one game takes minutes
+        base = replace(base, large=LARGE_SWEEP)
     changes: dict[str, Any] = {}
     if trials is not None:
         changes.update(
@@ -180,6 +197,7 @@ def sized_config(
         studies = tuple(n for n in sizes if 10 <= n <= 50) or sizes
         changes.update(
             sizes=sizes,
+            large=(),  # the sizes asked for are the whole sweep
             snapshot_sizes=tuple(dict.fromkeys((sizes[0], middle, sizes[-1]))),
             endgame_size=max([n for n in sizes if n <= 20] or [sizes[0]]),
             radius_team_size=max([n for n in sizes if n <= 40] or [sizes[0]]),
@@ -464,18 +482,26 @@ def reproduce(
         _full_models(run)
     _availability(run)
     policies = tuple(p for p in config.policies if p in run.available)
-    main = _sweep(
-        run,
-        "main",
+    large = tuple(p for p in config.large_policies if split_spec(p)[0] in run.available)
+    sweeps = [
         EvaluationConfig.make(
             preset=config.preset,
-            policies=policies,
-            sizes=config.sizes,
-            trials=config.trials,
+            policies=chosen,
+            sizes=sizes,
+            trials=trials,
             seed=config.seed,
-            checkpoints={p: run.checkpoints[p] for p in policies if p in run.checkpoints},
-        ),
-    )
+            checkpoints={
+                split_spec(p)[0]: run.checkpoints[split_spec(p)[0]]
+                for p in chosen
+                if split_spec(p)[0] in run.checkpoints
+            },
+        )
+        for chosen, sizes, trials in [
+            (policies, config.sizes, config.trials),
+            *(((large, (n,), games) for n, games in config.large) if large else ()),
+        ]
+    ]
+    main = _sweep(run, "main", sweeps if len(sweeps) > 1 else sweeps[0])
     rows: dict[str, list[dict[str, Any]]] = {"main": main}
     figs: dict[str, Any] = {
         "fig5_fraction_by_team_size": F.plot_fraction_by_team_size(
