@@ -174,6 +174,8 @@ def make_loss(parts: dict, group: str, args: argparse.Namespace) -> ClipPPOLoss:
         value=(group, "state_value"),
         done=(group, "done"),
         terminated=(group, "terminated"),
+        advantage=(group, "advantage"),
+        value_target=(group, "value_target"),
     )
     loss.make_value_estimator(ValueEstimators.GAE, gamma=args.gamma, lmbda=0.95)
     return loss
