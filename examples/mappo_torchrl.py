@@ -13,10 +13,12 @@ The defenders are evaluated at intervals on fixed held-out games against the pap
 equilibrium intruders (and, in self-play, against the learned intruders), and at the end
 against ``random`` on the same games, game by game::
 
-    python examples/mappo_torchrl.py --minutes 20 --out docs/mappo           # the doc's run
-    python examples/mappo_torchrl.py --agents both --minutes 10 --out docs/selfplay
+    python examples/mappo_torchrl.py --minutes 20 --out docs/rl/mappo-scratch
+    python examples/mappo_torchrl.py --agents both --minutes 5 --eval-every 40 \
+        --out docs/rl/selfplay
     python examples/mappo_torchrl.py --quick --out /tmp/mappo                # seconds
-    python examples/mappo_torchrl.py --evaluate docs/mappo/actor.pt --out docs/mappo
+    python examples/mappo_torchrl.py --evaluate docs/rl/mappo-scratch/actor.pt \
+        --out docs/rl/mappo-scratch
 
 ``--evaluate`` loads a saved actor and writes ``eval.json``: its captures game by game against
 ``random``'s, with argmax and with drawn actions.
