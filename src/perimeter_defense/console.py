@@ -7,12 +7,11 @@ away (``perimeter-defense ... | head -2``) ends it quietly with 141, as git does
 
 from __future__ import annotations
 
-import contextlib
-import sys
-
 
 def main() -> int:
     """Run the command line; 130 on Ctrl-C, 141 when stdout's reader is gone."""
+    import sys  # already loaded: nothing to interrupt before the guard
+
     try:
         from perimeter_defense.cli import main as cli_main
 
@@ -24,10 +23,12 @@ def main() -> int:
 
         return closed_pipe()
     except KeyboardInterrupt:
-        with contextlib.suppress(BrokenPipeError):
+        try:
             print("perimeter-defense: interrupted", file=sys.stderr)
+        except BrokenPipeError:
+            pass
         return 130
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    raise SystemExit(main())

@@ -391,6 +391,7 @@ def announce(what: str, estimate: Any) -> None:
 
 def check_sweep(args: argparse.Namespace) -> None:
     """Bounds and the estimate of a sweep (``evaluate``): games in all, projected cost."""
+    from perimeter_defense.policies.registry import policy_spec
     from perimeter_defense.sim.bounds import (
         MAX_AGENTS,
         Estimate,
@@ -414,7 +415,8 @@ def check_sweep(args: argparse.Namespace) -> None:
         t_max = rules.game.t_max or 20 * radius / rules.game.intruder_speed
         steps = game_steps(t_max, rules.game.dt)
         for policy in policies:
-            game = estimate_run(policy.partition("+")[0], n, n, steps)
+            every = args.replan_every or policy_spec(policy).replan_every
+            game = estimate_run(policy.partition("+")[0], n, n, steps, replan_every=every)
             # the workers play one game each at a time
             total = total + Estimate(game.seconds * trials / cores, game.memory_bytes * cores)
     announce(f"{len(policies) * len(sizes) * trials:,} games", total)

@@ -212,10 +212,9 @@ def run_simulate(args: argparse.Namespace) -> int:
     if args.replay is not None:
         return _replay(args)
     from perimeter_defense.experiments.trajectory import play_recorded
+    from perimeter_defense.policies.registry import policy_spec
     from perimeter_defense.policies.rollout import play
     from perimeter_defense.sim.scenarios import load_scenario, sample_scenario, save_scenario
-
-    from perimeter_defense.policies.registry import policy_spec
 
     # no --replan-every: the policy's own interval (the registry's)
     rules = build_rules(
@@ -338,6 +337,7 @@ def _announce(args: argparse.Namespace, scenario: Any, config: Any, policy_name:
         steps,
         games=scenario.games,
         recorded_games=recorded,
+        replan_every=config.replan_every,
     )
     announce(
         f"{plural(scenario.games, 'game')} of {scenario.n_defenders:,} vs"

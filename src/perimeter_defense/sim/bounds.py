@@ -41,6 +41,8 @@ _PAIR_SECONDS = {"expert": 6.5e-7}
 _DEFAULT_PAIR_SECONDS = 1e-8
 _AGENT_SECONDS = 5e-5
 _STEP_SECONDS = 2e-3
+#: Motion and capture checks per agent and step (1.2 ms per step at 1000 vs 1000).
+_MOVE_SECONDS = 1.5e-6
 #: Bytes of the process before any game (Python, numpy, numba).
 _BASE_BYTES = 150e6
 #: Bytes a step holds per pair of agents (payoff and mask matrices of the batch).
@@ -147,16 +149,19 @@ def estimate_run(
     steps: int,
     games: int = 1,
     recorded_games: int = 0,
+    replan_every: int = 1,
 ) -> Estimate:
     """Projected time, memory and trajectory size of ``games`` games played at once for
     ``steps`` steps by ``policy`` (a registered name; unknown names cost as a baseline), with
-    ``recorded_games`` of them recorded every step."""
+    ``recorded_games`` of them recorded every step, the policy deciding every
+    ``replan_every`` steps (the motion of every agent is paid at every step)."""
     pairs = games * n_defenders * n_intruders
     agents = games * (n_defenders + n_intruders)
     per_step = (
         _STEP_SECONDS
-        + _PAIR_SECONDS.get(policy, _DEFAULT_PAIR_SECONDS) * pairs
-        + _AGENT_SECONDS * agents
+        + _MOVE_SECONDS * agents
+        + (_PAIR_SECONDS.get(policy, _DEFAULT_PAIR_SECONDS) * pairs + _AGENT_SECONDS * agents)
+        / max(replan_every, 1)
     )
     instant = (
         _TRAJECTORY_INSTANT_BYTES
