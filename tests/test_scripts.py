@@ -20,7 +20,13 @@ def _run(monkeypatch, name: str, *args: str) -> None:
 
 
 def test_every_script_has_a_smoke_test():
-    tested = {"ablations.py", "docs_figures.py", "preset_study.py", "quadrotor_study.py"}
+    tested = {
+        "ablations.py",
+        "decision_rate_study.py",
+        "docs_figures.py",
+        "preset_study.py",
+        "quadrotor_study.py",
+    }
     assert {p.name for p in SCRIPTS.glob("*.py")} == tested
 
 
@@ -87,3 +93,22 @@ def test_quadrotor_study_quick_with_one_trial(monkeypatch, tmp_path):
     _run(monkeypatch, "quadrotor_study.py", "--quick", "--trials", "1", "--out", str(tmp_path))
     for name in ("quadrotor.json", "quadrotor.md", "quadrotor.png"):
         assert (tmp_path / name).exists()
+
+
+def test_decision_rate_study_pairs_schedules_on_the_same_games(monkeypatch, tmp_path, capsys):
+    out = tmp_path / "rate.json"
+    _run(
+        monkeypatch,
+        "decision_rate_study.py",
+        "--sizes",
+        "4:2",
+        "--schedules",
+        "gnn r1,gnn r10 d10",
+        "--out",
+        str(out),
+    )
+    result = json.loads(out.read_text())
+    assert {s["schedule"] for s in result["summary"]} == {"gnn r1", "gnn r10 d10"}
+    base = next(s for s in result["summary"] if s["schedule"] == "gnn r1")
+    assert base["paired_difference"] == 0 and base["games"] == 2
+    assert "vs gnn r1" in capsys.readouterr().out
