@@ -514,7 +514,7 @@ class CoordinationPolicy(Policy):
             return np.full(game.defender_alive.shape, -1, dtype=np.int64)  # nothing to decide
         now = int(game.steps.max())
         every = self.decide_every or game.config.replan_every
-        if self._last is not None and now - self._last[2] < every:
+        if every > 1 and self._last is not None and now - self._last[2] < every:
             logits, candidates, _ = self._last
             b, n, f = candidates.shape
             alive = (candidates >= 0) & game.intruder_alive[

@@ -267,7 +267,8 @@ def decision_latency(
     from perimeter_defense.policies.registry import make_policy
 
     options: dict[str, Any] = {"checkpoint": checkpoint} if checkpoint is not None else {}
-    policy = make_policy(kind, **options)
+    # every timed call is a whole decision (the network runs), never a reuse of the last one
+    policy = make_policy(kind, decide_every=1, **options)
     out: dict[int, dict[str, float]] = {}
     for n in team_sizes:
         game = Game(sample_scenario(n, seed=seed))
