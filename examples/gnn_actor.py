@@ -39,8 +39,12 @@ class GraphActor(nn.Module):
         self.n_slots = (layout["intruders"].stop - layout["intruders"].start) // 3
         self.n_neighbours = layout["defender_mask"].stop - layout["defender_mask"].start
         self.rounds = rounds
+        self.target = "target_mask" in layout  # the env's observe_target option
         self.slot = nn.Sequential(
-            nn.Linear(4, width), nn.Tanh(), nn.Linear(width, width), nn.Tanh()
+            nn.Linear(5 if self.target else 4, width),
+            nn.Tanh(),
+            nn.Linear(width, width),
+            nn.Tanh(),
         )
         self.own = nn.Sequential(nn.Linear(2 * width, width), nn.Tanh())
         self.edge = nn.Sequential(nn.Linear(3 + width, width), nn.Tanh())
@@ -61,9 +65,10 @@ class GraphActor(nn.Module):
         slot_mask = observation[..., lay["intruder_mask"]] > 0.5
         offsets = observation[..., lay["defenders"]].unflatten(-1, (self.n_neighbours, 3))
         # the relative azimuth enters as (cos, sin): no jump at +-pi
-        x = torch.cat(
-            [torch.cos(slots[..., :1]), torch.sin(slots[..., :1]), slots[..., 1:]], dim=-1
-        )
+        parts = [torch.cos(slots[..., :1]), torch.sin(slots[..., :1]), slots[..., 1:]]
+        if self.target:  # "I chased this one in the last step": lets the actor commit
+            parts.append(observation[..., lay["target_mask"]].unsqueeze(-1))
+        x = torch.cat(parts, dim=-1)
         e = self.slot(x) * slot_mask.unsqueeze(-1)  # (..., N, F, W)
         count = slot_mask.sum(-1, keepdim=True).clamp(min=1)
         pooled = torch.cat([e.sum(-2) / count, e.max(-2).values], dim=-1)

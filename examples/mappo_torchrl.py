@@ -77,7 +77,9 @@ def build(args: argparse.Namespace, env) -> dict[str, dict]:
             n_actions = env.engine.n_actions
             in_keys = [(group, "observation"), (group, "neighbours"), (group, "neighbour_mask")]
             if args.actor == "gnn":
-                layout = flat_layout(env.engine.options.perception_config, True)
+                layout = flat_layout(
+                    env.engine.options.perception_config, True, env.engine.observe_target
+                )
                 net: nn.Module = GraphActor(layout, width=args.width, rounds=args.rounds)
             else:
                 net = MLPActor(obs_size, n_actions, args.width)
@@ -138,6 +140,7 @@ def evaluate(
         replan_every=args.replan_every,
         observation_type="flat",
         agents=agents,
+        observe_target=args.observe_target,
     )
     obs = env.reset(seed=args.eval_seed)
     generator = torch.Generator().manual_seed(0)
@@ -191,6 +194,7 @@ def train(args: argparse.Namespace) -> dict:
         n_defenders=args.n,
         replan_every=args.replan_every,
         agents=args.agents,
+        observe_target=args.observe_target,
         seed=args.seed,
     )
     parts = build(args, env)
@@ -315,7 +319,11 @@ def evaluate_saved(args: argparse.Namespace) -> dict:
     """``eval.json``: a saved actor against ``random`` on the held-out games, both ways."""
     torch.set_num_threads(args.threads)
     env = torchrl_env(
-        num_envs=1, n_defenders=args.n, replan_every=args.replan_every, agents=args.agents
+        num_envs=1,
+        n_defenders=args.n,
+        replan_every=args.replan_every,
+        agents=args.agents,
+        observe_target=args.observe_target,
     )
     nets = {g: p["net"] for g, p in build(args, env).items()}
     for group, state in torch.load(args.evaluate, weights_only=True).items():
@@ -350,6 +358,11 @@ def main(argv: list[str] | None = None) -> dict:
     )
     parser.add_argument("--actor", choices=("gnn", "mlp"), default="gnn")
     parser.add_argument("--rounds", type=int, default=2, help="message rounds (gnn actor)")
+    parser.add_argument(
+        "--observe-target",
+        action="store_true",
+        help="defenders observe which slot holds their current target",
+    )
     parser.add_argument("--envs", type=int, default=64, help="games per batch (B)")
     parser.add_argument("--horizon", type=int, default=32, help="decision steps per batch")
     parser.add_argument("--replan-every", type=int, default=10, help="game steps per decision")

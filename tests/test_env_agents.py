@@ -122,3 +122,26 @@ def test_batched_rgb_array_renders_the_chosen_game():
         batched_env(2, render_game=2)
     with pytest.raises(PerimeterDefenseError, match="rgb_array"):
         batched_env(2, render_mode="human")
+
+
+@pytest.mark.parametrize("observation_type", ["dict", "flat"])
+def test_observe_target_marks_the_slot_chased_last(observation_type):
+    e = parallel_env(observe_target=True, observation_type=observation_type, **SMALL)
+    observations, _ = e.reset(seed=0)
+    first = observations["defender_0"]
+    if observation_type == "flat":
+        assert e.observation_space("defender_0").shape == (63 + 10,)  # one flag per slot
+        mask = first[e.flat_layout["target_mask"]]
+    else:
+        mask = first["target_mask"]
+    assert not mask.any()  # nothing chased yet
+    observations, *_ = e.step({"defender_0": 0})
+    obs = observations.get("defender_0")
+    if obs is not None:
+        target = e.engine.targets[0, 0]
+        mask = (
+            obs[e.flat_layout["target_mask"]] if observation_type == "flat" else obs["target_mask"]
+        )
+        candidates = e.engine.perception().candidates[0, 0]
+        np.testing.assert_array_equal(mask, (candidates == target) & (target >= 0))
+    parallel_api_test(parallel_env(observe_target=True, observation_type=observation_type, **SMALL))

@@ -93,7 +93,11 @@ class PerimeterDefenseTorchRLEnv(EnvBase):
                 spec["observation"] = Unbounded((b, n, size), dtype=torch.float32, device=device)
             else:
                 shapes = (
-                    entry_shapes(engine.options.perception_config, engine.discrete)
+                    entry_shapes(
+                        engine.options.perception_config,
+                        engine.discrete,
+                        engine.observe_target,
+                    )
                     if group == "defender"
                     else engine.intruder_shapes()
                 )

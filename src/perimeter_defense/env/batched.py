@@ -98,7 +98,8 @@ class BatchedEnv:
         self.flat = self.options.observation_type == "flat"
         perception = self.options.perception_config
         self.n_actions = perception.n_intruder_features + 1
-        self.obs_size = flat_size(perception, self.discrete)
+        self.observe_target = self.options.observe_target
+        self.obs_size = flat_size(perception, self.discrete, self.observe_target)
         self.intruder_n_actions = self.options.intruder_actions
         self.intruder_obs_size = sum(int(np.prod(s)) for s in self.intruder_shapes().values())
         self.defender_policy: Policy | None = None
@@ -372,7 +373,9 @@ class BatchedEnv:
             out["alive"] = game.intruder_alive.copy()
             return out
         obs = self.perception()
-        arrays = observation_arrays(obs, self.discrete)
+        arrays = observation_arrays(
+            obs, self.discrete, self.targets if self.observe_target else None
+        )
         out = {"observation": flatten(arrays)} if self.flat else arrays
         if self.discrete:
             out["action_mask"] = action_mask(obs)

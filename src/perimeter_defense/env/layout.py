@@ -11,6 +11,8 @@ entry              length          content
 =================  ==============  ===============================================
 ``intruders``      ``3 N_A^f``     per slot ``[wrap(psi_A - psi_D), phi_D, r / R]``
 ``intruder_mask``  ``N_A^f``       1 where the slot holds an intruder
+``target_mask``    ``N_A^f``       only with ``observe_target``: 1 at the defender's current
+                                   target (the intruder it chased in the last step)
 ``defenders``      ``3 N_D^f``     per neighbour slot, the 3-D offset over ``r_c``
 ``defender_mask``  ``N_D^f``       1 where the neighbour slot holds a defender
 ``action_mask``    ``N_A^f + 1``   discrete only: the usable actions (hold last)
@@ -48,39 +50,44 @@ OBSERVATION_TYPES = ("dict", "flat")
 Perceived = Any
 
 
-def entry_shapes(perception: PerceptionConfig, discrete: bool) -> dict[str, tuple[int, ...]]:
+def entry_shapes(
+    perception: PerceptionConfig, discrete: bool, target: bool = False
+) -> dict[str, tuple[int, ...]]:
     """Shape of each ``Dict`` entry of one defender's observation, in flat-layout order."""
     fa, fd = perception.n_intruder_features, perception.n_defender_features
-    shapes: dict[str, tuple[int, ...]] = {
-        "intruders": (fa, 3),
-        "intruder_mask": (fa,),
-        "defenders": (fd, 3),
-        "defender_mask": (fd,),
-    }
+    shapes: dict[str, tuple[int, ...]] = {"intruders": (fa, 3), "intruder_mask": (fa,)}
+    if target:
+        shapes["target_mask"] = (fa,)
+    shapes["defenders"] = (fd, 3)
+    shapes["defender_mask"] = (fd,)
     if discrete:
         shapes["action_mask"] = (fa + 1,)
     return shapes
 
 
-def flat_layout(perception: PerceptionConfig, discrete: bool) -> dict[str, slice]:
+def flat_layout(
+    perception: PerceptionConfig, discrete: bool, target: bool = False
+) -> dict[str, slice]:
     """Slice of each entry in the flat observation vector (see the module docstring)."""
     out, start = {}, 0
-    for name, shape in entry_shapes(perception, discrete).items():
+    for name, shape in entry_shapes(perception, discrete, target).items():
         size = int(np.prod(shape))
         out[name] = slice(start, start + size)
         start += size
     return out
 
 
-def flat_size(perception: PerceptionConfig, discrete: bool) -> int:
+def flat_size(perception: PerceptionConfig, discrete: bool, target: bool = False) -> int:
     """Length of the flat observation vector."""
-    return max((s.stop for s in flat_layout(perception, discrete).values()), default=0)
+    return max((s.stop for s in flat_layout(perception, discrete, target).values()), default=0)
 
 
-def flat_bounds(perception: PerceptionConfig, discrete: bool) -> tuple[np.ndarray, np.ndarray]:
+def flat_bounds(
+    perception: PerceptionConfig, discrete: bool, target: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
     """``low`` and ``high`` of the flat ``Box``."""
-    layout = flat_layout(perception, discrete)
-    size = flat_size(perception, discrete)
+    layout = flat_layout(perception, discrete, target)
+    size = flat_size(perception, discrete, target)
     low = np.zeros(size, dtype=np.float32)
     high = np.ones(size, dtype=np.float32)
     fa = perception.n_intruder_features
@@ -91,17 +98,22 @@ def flat_bounds(perception: PerceptionConfig, discrete: bool) -> tuple[np.ndarra
     return low, high
 
 
-def observation_arrays(obs: Perceived, discrete: bool) -> dict[str, np.ndarray]:
-    """``Dict`` entries of every defender: arrays ``(B, N, ...)``; ``float32`` and ``int8``."""
+def observation_arrays(
+    obs: Perceived, discrete: bool, targets: np.ndarray | None = None
+) -> dict[str, np.ndarray]:
+    """``Dict`` entries of every defender: arrays ``(B, N, ...)``; ``float32`` and ``int8``.
+
+    ``targets``: ``(B, N)`` each defender's current target (``-1``), for ``target_mask``.
+    """
     features = obs.intruder_features.astype(np.float32)
     np.clip(features[..., 0], -np.pi, np.pi, out=features[..., 0])
     mask = obs.candidate_mask
-    out = {
-        "intruders": features,
-        "intruder_mask": mask.astype(np.int8),
-        "defenders": np.clip(obs.defender_features, -1.0, 1.0).astype(np.float32),
-        "defender_mask": obs.neighbour_mask.astype(np.int8),
-    }
+    out = {"intruders": features, "intruder_mask": mask.astype(np.int8)}
+    if targets is not None:
+        hit = mask & (obs.candidates == targets[..., None]) & (targets[..., None] >= 0)
+        out["target_mask"] = hit.astype(np.int8)
+    out["defenders"] = np.clip(obs.defender_features, -1.0, 1.0).astype(np.float32)
+    out["defender_mask"] = obs.neighbour_mask.astype(np.int8)
     if discrete:
         out["action_mask"] = action_mask(obs).astype(np.int8)
     return out

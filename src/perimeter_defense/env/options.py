@@ -43,6 +43,7 @@ OPTIONS = sorted(
         "intruder_actions",
         "intruder_observed_defenders",
         "render_game",
+        "observe_target",
     )
     + _GAME_FIELDS
     + _PERCEPTION_FIELDS
@@ -74,6 +75,8 @@ class EnvOptions:
     """Nearest alive defenders in an intruder's observation."""
     render_game: int = 0
     """The game of a batch that ``render`` draws."""
+    observe_target: bool = False
+    """Add ``target_mask`` to defender observations: which slot holds the current target."""
 
     @property
     def discrete(self) -> bool:
@@ -108,6 +111,7 @@ def parse_options(
     intruder_actions: int = 9,
     intruder_observed_defenders: int = 5,
     render_game: int = 0,
+    observe_target: bool = False,
     **kwargs: Any,
 ) -> EnvOptions:
     """Check the options of environment ``name``; anything unknown raises.
@@ -171,6 +175,8 @@ def parse_options(
         raise PerimeterDefenseError("intruder_actions must be at least 1")
     count("intruder_observed_defenders", intruder_observed_defenders)
     count("render_game", render_game)
+    if not isinstance(observe_target, (bool, np.bool_)):
+        raise PerimeterDefenseError(f"observe_target must be a bool; got {observe_target!r}")
     return EnvOptions(
         n_defenders=n_defenders,
         n_intruders=n_intruders,
@@ -188,6 +194,7 @@ def parse_options(
         intruder_actions=int(intruder_actions),
         intruder_observed_defenders=int(intruder_observed_defenders),
         render_game=int(render_game),
+        observe_target=bool(observe_target),
     )
 
 

@@ -234,9 +234,9 @@ class PerimeterDefenseEnv(ParallelEnv):
                     box[name] = gymnasium.spaces.MultiBinary(shape[0])
             return gymnasium.spaces.Dict({n: box[n] for n in self.engine.intruder_shapes()})
         if self.observation_type == "flat":
-            low, high = flat_bounds(self.perception_config, discrete)
+            low, high = flat_bounds(self.perception_config, discrete, self.options.observe_target)
             return gymnasium.spaces.Box(low, high, dtype=np.float32)
-        shapes = entry_shapes(self.perception_config, discrete)
+        shapes = entry_shapes(self.perception_config, discrete, self.options.observe_target)
         fa = self.perception_config.n_intruder_features
         low = np.tile(np.array([-np.pi, 0.0, 0.0], dtype=np.float32), (fa, 1))
         high = np.tile(np.array([np.pi, np.pi / 2, np.inf], dtype=np.float32), (fa, 1))
@@ -244,7 +244,7 @@ class PerimeterDefenseEnv(ParallelEnv):
             "intruders": gymnasium.spaces.Box(low, high, dtype=np.float32),
             "defenders": gymnasium.spaces.Box(-1.0, 1.0, shapes["defenders"], dtype=np.float32),
         }
-        for name in ("intruder_mask", "defender_mask", "action_mask"):
+        for name in ("intruder_mask", "target_mask", "defender_mask", "action_mask"):
             if name in shapes:
                 spaces[name] = gymnasium.spaces.MultiBinary(shapes[name][0])
         return gymnasium.spaces.Dict({name: spaces[name] for name in shapes})
@@ -252,7 +252,9 @@ class PerimeterDefenseEnv(ParallelEnv):
     @property
     def flat_layout(self) -> dict[str, slice]:
         """Slice of each entry in a defender's ``flat`` observation (:mod:`~.layout`)."""
-        return flat_layout(self.perception_config, self.action_type == "discrete")
+        return flat_layout(
+            self.perception_config, self.action_type == "discrete", self.options.observe_target
+        )
 
     def action_space(self, agent: str) -> gymnasium.Space:
         """Defenders: ``Discrete(N_A^f + 1)``; intruders: ``Discrete(intruder_actions)``; or
@@ -479,7 +481,7 @@ class PerimeterDefenseEnv(ParallelEnv):
         discrete = self.action_type == "discrete"
         if group == "intruder":
             return tuple(self.engine.intruder_shapes())
-        return tuple(entry_shapes(self.perception_config, discrete))
+        return tuple(entry_shapes(self.perception_config, discrete, self.options.observe_target))
 
     def _info(self, agent: str) -> dict[str, Any]:
         """Numbers and fixed-shape arrays only, so wrappers can stack them into tensors."""
