@@ -309,7 +309,7 @@ def plot(log: dict, path: Path) -> None:
     ax.set_ylabel(f"fraction caught ({log['settings']['eval_games']} held-out games)")
     title = "self-play MAPPO" if log["settings"]["agents"] == "both" else "MAPPO from scratch"
     ax.set_title(f"{title}, {log['settings']['actor']} actor, N = {n}")
-    ax.legend(loc="lower right", fontsize=8)
+    ax.legend(loc="best", fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
