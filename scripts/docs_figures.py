@@ -3,7 +3,9 @@
 Usage: ``python scripts/docs_figures.py [--results docs/results] [--out docs]``. Writes
 ``fig5_fraction_by_team_size.png``: paper Figure 5 of the previous release's 20-trial sweep
 (``sweep-20-trials.csv``), drawn by
-``perimeter_defense.experiments.figures.plot_fraction_by_team_size``.
+``perimeter_defense.experiments.figures.plot_fraction_by_team_size``; and, when
+``large-n.csv`` is there, ``fig5_large_n.png``: the same figure of release 0.2.0's games at
+N = 200, 500 and 1000.
 """
 
 from __future__ import annotations
@@ -27,6 +29,14 @@ def main() -> None:
     )
     save_figure(fig, args.out / "fig5_fraction_by_team_size.png")
     print(f"wrote {args.out / 'fig5_fraction_by_team_size.png'}")
+    large = args.results / "large-n.csv"
+    if large.exists():
+        fig = plot_fraction_by_team_size(
+            load_rows(large),
+            title="release 0.2.0, large teams (evaluate, 10 / 5 / 3 paired games)",
+        )
+        save_figure(fig, args.out / "fig5_large_n.png")
+        print(f"wrote {args.out / 'fig5_large_n.png'}")
 
 
 if __name__ == "__main__":

@@ -61,7 +61,8 @@ def _resolves(dotted: str) -> bool:
 
 
 def test_cited_modules_exist():
-    cited = _cited(r"\bperimeter_defense(?:\.[A-Za-z_]\w*)+", code_only=False)
+    # a dotted name, not the stem of a file in a path (``conf/perimeter_defense.yaml``)
+    cited = _cited(r"(?<![/\w])perimeter_defense(?:\.[A-Za-z_]\w*)+", code_only=False)
     assert cited, "no module cited: the pattern is wrong"
     missing = [(page, name) for page, name in cited if not _resolves(name.rstrip("."))]
     assert not missing, f"modules or names that do not exist: {missing}"
