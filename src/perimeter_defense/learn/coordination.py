@@ -239,6 +239,24 @@ class CoordinationNetwork(nn.Module):
         cand = self.readout(z).squeeze(-1).masked_fill(~mask, -1e4)
         return torch.cat([cand, self.hold(ctx)], -1)
 
+    def _matches(self, cmask, cpos, rot, dxyz, src, dst):
+        """Per-edge geometry ``(E, 4)`` and the matched triples ``(edge, a, b)``, ``(P,)`` each,
+        with their kernel weights ``(P, 1)``."""
+        sigma = self.config.sigma
+        # per-edge geometry, in the receiver's frame: sender offset over r_c (x, y, z, |.|)
+        off = dxyz[src] - dxyz[dst]
+        c, s = rot[dst, 0], rot[dst, 1]
+        ox = c * off[:, 0] + s * off[:, 1]
+        oy = -s * off[:, 0] + c * off[:, 1]
+        geo = torch.stack([ox, oy, off[:, 2], off.norm(dim=-1)], -1)
+        # position match of every receiver candidate a with every sender candidate b: only the
+        # triples (edge, a, b) where both hold (about) the same intruder carry a message
+        diff2 = (cpos[dst].unsqueeze(2) - cpos[src].unsqueeze(1)).pow(2).sum(-1)  # (E, F, F)
+        near = (diff2 < (6 * sigma) ** 2) & cmask[dst].unsqueeze(2) & cmask[src].unsqueeze(1)
+        pe, pa, pb = torch.nonzero(near, as_tuple=True)
+        ph = torch.exp(-diff2[pe, pa, pb] / (2 * sigma**2)).unsqueeze(-1)
+        return geo, pe, pa, pb, ph
+
     def forward(
         self,
         cand: torch.Tensor,
@@ -258,19 +276,8 @@ class CoordinationNetwork(nn.Module):
         outs = [logits]
         if not cfg.use_messages:
             return outs if all_rounds else logits
-        # per-edge geometry, in the receiver's frame: sender offset over r_c (x, y, z, |.|)
-        off = dxyz[src] - dxyz[dst]
-        c, s = rot[dst, 0], rot[dst, 1]
-        ox = c * off[:, 0] + s * off[:, 1]
-        oy = -s * off[:, 0] + c * off[:, 1]
-        geo = torch.stack([ox, oy, off[:, 2], off.norm(dim=-1)], -1)  # (E, 4)
-        # position match of every receiver candidate a with every sender candidate b: only the
-        # triples (edge, a, b) where both hold (about) the same intruder carry a message
         t, f = cmask.shape
-        diff2 = (cpos[dst].unsqueeze(2) - cpos[src].unsqueeze(1)).pow(2).sum(-1)  # (E, F, F)
-        near = (diff2 < (6 * cfg.sigma) ** 2) & cmask[dst].unsqueeze(2) & cmask[src].unsqueeze(1)
-        pe, pa, pb = torch.nonzero(near, as_tuple=True)
-        ph = torch.exp(-diff2[pe, pa, pb] / (2 * cfg.sigma**2)).unsqueeze(-1)  # (P, 1)
+        geo, pe, pa, pb, ph = self._matches(cmask, cpos, rot, dxyz, src, dst)
         pgeo = geo[pe]
         slot = dst[pe] * f + pa  # receiver candidate, flat
         srow = src[pe] * f + pb  # sender candidate, flat
@@ -334,15 +341,7 @@ class CoordinationNetwork(nn.Module):
         logits = self._logits(z, ctx, cmask)
         if not cfg.use_messages or cfg.rounds == 0:
             return logits
-        off = dxyz[src] - dxyz[dst]
-        c, s = rot[dst, 0], rot[dst, 1]
-        ox = c * off[:, 0] + s * off[:, 1]
-        oy = -s * off[:, 0] + c * off[:, 1]
-        geo = torch.stack([ox, oy, off[:, 2], off.norm(dim=-1)], -1)
-        diff2 = (cpos[dst].unsqueeze(2) - cpos[src].unsqueeze(1)).pow(2).sum(-1)
-        near = (diff2 < (6 * cfg.sigma) ** 2) & cmask[dst].unsqueeze(2) & cmask[src].unsqueeze(1)
-        pe, pa, pb = torch.nonzero(near, as_tuple=True)
-        ph = torch.exp(-diff2[pe, pa, pb] / (2 * cfg.sigma**2)).unsqueeze(-1)  # (P, 1)
+        geo, pe, pa, pb, ph = self._matches(cmask, cpos, rot, dxyz, src, dst)
         slot = dst[pe] * f + pa
         srow = src[pe] * f + pb
         count = torch.zeros(t * f, 1, dtype=cand.dtype).index_add_(0, slot, ph)
