@@ -357,8 +357,15 @@ def read_npz(
     Raises:
         PerimeterDefenseError: any of these bounds, or a damaged archive, in one line.
     """
+    return npz_arrays(read_input_bytes(path, what, limit), what, path, decompressed_limit)
+
+
+def npz_arrays(
+    data: bytes, what: str, path: str | os.PathLike, decompressed_limit: int = MAX_ARCHIVE_BYTES
+) -> dict[str, np.ndarray]:
+    """The arrays of the ``.npz`` bytes ``data`` read from ``path``, checked as
+    :func:`read_npz` checks them (for a caller that also needs the bytes, to hash them)."""
     where = f"{what} {str(path)!r}"
-    data = read_input_bytes(path, what, limit)
     members = check_archive(data, what, path, decompressed_limit)
     arrays: dict[str, np.ndarray] = {}
     try:

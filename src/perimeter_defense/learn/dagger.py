@@ -38,6 +38,7 @@ from perimeter_defense.errors import PerimeterDefenseError
 from perimeter_defense.io import (
     atomic_path,
     exclusive_lock,
+    npz_arrays,
     read_input_bytes,
     read_input_text,
     remove_stale_temporaries,
@@ -169,13 +170,7 @@ def read_round(path: Path, config: DaggerConfig) -> tuple[dict[int, dict[str, np
         PerimeterDefenseError: the file is missing, damaged or not what ``config`` records.
     """
     raw = read_input_bytes(path, "round data", MAX_ROUND_BYTES)
-    try:
-        with np.load(io.BytesIO(raw), allow_pickle=False) as z:
-            arrays = {key: z[key] for key in z.files}
-    except Exception as exc:  # zipfile and numpy raise many types for a damaged file
-        raise PerimeterDefenseError(
-            f"{str(path)!r} is damaged or not an .npz file: {type(exc).__name__}"
-        ) from None
+    arrays = npz_arrays(raw, "round data", path, MAX_ROUND_BYTES)
     return check_round(arrays, config, path), hashlib.sha256(raw).hexdigest()
 
 

@@ -35,6 +35,7 @@ from perimeter_defense.io import (
     atomic_write_bytes,
     atomic_write_text,
     exclusive_lock,
+    npz_arrays,
     read_input_bytes,
     read_input_text,
     remove_stale_temporaries,
@@ -657,13 +658,7 @@ def load_split(
             raw = read_input_bytes(path, "shard", MAX_SHARD_BYTES)
             if verify and hashlib.sha256(raw).hexdigest() != entry["sha256"]:
                 raise PerimeterDefenseError(f"shard {str(path)!r} does not match its checksum")
-            try:
-                with np.load(io.BytesIO(raw), allow_pickle=False) as z:
-                    arrays = {k: z[k] for k in z.files}
-            except Exception as exc:  # zipfile and numpy raise many types for a damaged file
-                raise PerimeterDefenseError(
-                    f"cannot read shard {str(path)!r}: {type(exc).__name__}"
-                ) from None
+            arrays = npz_arrays(raw, "shard", path, MAX_SHARD_BYTES)
             check_shard(arrays, part["config"], f"shard {str(path)!r} of part {name!r}")
             keep = arrays["split"] == code
             out.append(
