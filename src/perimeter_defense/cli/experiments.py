@@ -132,7 +132,6 @@ def run_benchmark(args: argparse.Namespace) -> int:
 
 def add_evaluate(sub: argparse._SubParsersAction) -> None:
     from perimeter_defense.experiments.evaluation import PAPER_POLICIES, PAPER_SIZES
-    from perimeter_defense.policies.registry import POLICIES, policy_spec
 
     p = sub.add_parser(
         "evaluate",
@@ -190,14 +189,6 @@ def add_evaluate(sub: argparse._SubParsersAction) -> None:
     )
     add_execution_options(p, "both give the same rows")
     add_game_options(p)
-    per_policy = ", ".join(f"{k} {policy_spec(k).replan_every}" for k in POLICIES)
-    p.set_defaults(replan_every=None)
-    for action in p._actions:
-        if action.dest == "replan_every":
-            action.help = (
-                "re-run every policy every this many steps and at every event "
-                f"(default: {per_policy}, others 1)"
-            )
 
 
 def _checkpoint_options(items: Sequence[str]) -> dict[str, str]:

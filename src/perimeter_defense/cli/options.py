@@ -137,12 +137,15 @@ def add_game_options(parser: argparse.ArgumentParser) -> None:
         help="ideal points on the dome, or RotorPy quadrotors tracking them "
         "(needs the robot extra; default: point)",
     )
+    from perimeter_defense.policies.registry import POLICIES, policy_spec
+
+    own = ", ".join(f"{name} {policy_spec(name).replan_every}" for name in POLICIES)
     g.add_argument(
         "--replan-every",
         type=positive_int,
         default=None,
-        help="re-run the policy every this many steps and at every event (default: the "
-        "policy's own: 10 for expert, greedy, gnn and mlp, 1 for the others)",
+        help="re-run the policy every this many steps and at every event (default: each "
+        f"policy's own: {own})",
     )
 
 

@@ -31,13 +31,15 @@ class PolicySpec:
     information: str = "local"
     """``"state"``: the whole game (centralised); ``"local"``: its own perception and its
     neighbours' messages (decentralised)."""
-    learned: bool = False
-    """Plays a trained network."""
     checkpoint: str | None = None
     """Kind of checkpoint it plays (``"coordination"`` or ``"paper"``), None for none."""
     replan_every: int = 1
     """Default re-planning interval in steps (a plan is also re-made at every event)."""
-    description: str = ""
+
+    @property
+    def learned(self) -> bool:
+        """Plays a trained network: one that takes a checkpoint."""
+        return self.checkpoint is not None
 
     @property
     def negotiable(self) -> bool:
@@ -51,36 +53,26 @@ class PolicySpec:
 #: captures equal those of re-planning every step); gnn and mlp decide at 10 Hz (the decision
 #: rate study in the documentation); random stays at 1, fewer draws would change its stream.
 POLICIES: dict[str, PolicySpec | PolicyFactory | str] = {
-    "expert": PolicySpec(
-        ExpertPolicy, "state", replan_every=10, description="centralised maximum matching"
-    ),
-    "greedy": PolicySpec(GreedyPolicy, replan_every=10, description="lowest payoff in K hops"),
-    "random": PolicySpec(RandomPolicy, description="a random intruder in K hops"),
+    "expert": PolicySpec(ExpertPolicy, "state", replan_every=10),
+    "greedy": PolicySpec(GreedyPolicy, replan_every=10),
+    "random": PolicySpec(RandomPolicy),
     "gnn": PolicySpec(
         "perimeter_defense.learn.coordination:CoordinationPolicy",
-        learned=True,
         checkpoint="coordination",
         replan_every=10,
-        description="learned coordination: message passing trained by DAgger",
     ),
     "gnn-paper": PolicySpec(
         "perimeter_defense.learn.learned:PaperGNNPolicy",
-        learned=True,
         checkpoint="paper",
-        description="the paper's GNN, argmax every step",
     ),
     "mlp": PolicySpec(
         "perimeter_defense.learn.coordination:NoCommunicationPolicy",
-        learned=True,
         checkpoint="coordination",
         replan_every=10,
-        description="the gnn recipe without messages",
     ),
     "mlp-paper": PolicySpec(
         "perimeter_defense.learn.learned:PaperMLPPolicy",
-        learned=True,
         checkpoint="paper",
-        description="the paper's MLP baseline",
     ),
 }
 
