@@ -514,26 +514,25 @@ class CoordinationPolicy(Policy):
         now = int(game.steps.max())
         every = self.decide_every or game.config.replan_every
         if every > 1 and self._last is not None and now - self._last[2] < every:
-            logits, candidates, _ = self._last
+            stored, candidates, _ = self._last
             b, n, f = candidates.shape
             alive = (candidates >= 0) & game.intruder_alive[
                 np.arange(b)[:, None, None], np.maximum(candidates, 0)
             ]
-            logits = logits.copy()
-            logits[:, :f][~alive.reshape(b * n, f)] = -np.inf
             cmask = alive.reshape(b * n, f)
+            logits = stored.copy()  # the stored logits serve until the next decision
+            logits[:, :f][~cmask] = -np.inf
         else:
-            logits, obs, inputs = self.logits(game)
+            stored, obs, inputs = self.logits(game)
             candidates = obs.candidates
             b, n, f = candidates.shape
             cmask = inputs.cmask
             if self.commit and self.previous is not None:
                 keep = (inputs.cand[..., 6] > 0) & (inputs.cand[..., 3] < 0)
-                logits = logits.copy()
-                logits[:, :f][keep] += 1e6
-            self._last = (logits, candidates, now)
+                stored[:, :f][keep] += 1e6
+            self._last = (stored, candidates, now)
+            logits = stored.copy()
         if not self.allow_hold:
-            logits = logits.copy()
             logits[cmask.any(-1), f] = -np.inf
         choice = logits.argmax(-1).reshape(b, n)
         slot = np.minimum(choice, f - 1)
