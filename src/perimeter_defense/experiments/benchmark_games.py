@@ -14,6 +14,7 @@ the speed-up of both cores on one game.
 from __future__ import annotations
 
 import time
+from typing import Any
 
 from perimeter_defense.experiments.measure import Figures
 
@@ -38,11 +39,13 @@ def game_wall(policy: str, n: int, seed: int = 0, threads: int = 1) -> dict[str,
     from perimeter_defense.sim.scenarios import sample_scenario
 
     _threads(threads)
-    built = make_policy(policy, threads=None) if policy_spec(policy).learned else None
+    spec = policy_spec(policy)
+    # threads=None: a learned policy keeps the thread count set here instead of its own 1
+    options: dict[str, Any] = {"threads": None} if spec.learned else {}
+    built = make_policy(policy, **options)
     scenario = sample_scenario(n, seed=seed)
-    config = GameConfig(replan_every=policy_spec(policy).replan_every)
     start = time.perf_counter()
-    result = play(scenario, built or make_policy(policy), config, seed=seed)
+    result = play(scenario, built, GameConfig(replan_every=spec.replan_every), seed=seed)
     seconds = time.perf_counter() - start
     _threads(1)
     return {

@@ -483,24 +483,22 @@ def reproduce(
     _availability(run)
     policies = tuple(p for p in config.policies if p in run.available)
     large = tuple(p for p in config.large_policies if split_spec(p)[0] in run.available)
-    sweeps = [
-        EvaluationConfig.make(
-            preset=config.preset,
-            policies=chosen,
-            sizes=sizes,
-            trials=trials,
-            seed=config.seed,
-            checkpoints={
-                split_spec(p)[0]: run.checkpoints[split_spec(p)[0]]
-                for p in chosen
-                if split_spec(p)[0] in run.checkpoints
-            },
+    plan = [(policies, config.sizes, config.trials)]
+    if large:  # each large size with its own number of paired games
+        plan += [(large, (n,), games) for n, games in config.large]
+    sweeps = []
+    for chosen, sizes, trials in plan:
+        bases = {split_spec(p)[0] for p in chosen}
+        sweeps.append(
+            EvaluationConfig.make(
+                preset=config.preset,
+                policies=chosen,
+                sizes=sizes,
+                trials=trials,
+                seed=config.seed,
+                checkpoints={b: run.checkpoints[b] for b in bases if b in run.checkpoints},
+            )
         )
-        for chosen, sizes, trials in [
-            (policies, config.sizes, config.trials),
-            *(((large, (n,), games) for n, games in config.large) if large else ()),
-        ]
-    ]
     main = _sweep(run, "main", sweeps if len(sweeps) > 1 else sweeps[0])
     rows: dict[str, list[dict[str, Any]]] = {"main": main}
     figs: dict[str, Any] = {
