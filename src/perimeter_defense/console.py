@@ -10,9 +10,20 @@ from __future__ import annotations
 
 def main() -> int:
     """Run the command line; 130 on Ctrl-C, 141 when stdout's reader is gone."""
+    import signal
     import sys  # already loaded: nothing to interrupt before the guard
 
+    interrupted = []
+
+    def on_interrupt(signum: int, frame: object) -> None:
+        interrupted.append(signum)
+        raise KeyboardInterrupt
+
     try:
+        # Python's own handler, plus a record that the signal came: an extension module
+        # interrupted while it loads (numpy's) may turn the KeyboardInterrupt into an ImportError
+        signal.signal(signal.SIGINT, on_interrupt)
+        _announce_ready()
         from perimeter_defense.cli import main as cli_main
 
         code = cli_main()
@@ -23,11 +34,33 @@ def main() -> int:
 
         return closed_pipe()
     except KeyboardInterrupt:
-        try:
-            print("perimeter-defense: interrupted", file=sys.stderr)
-        except BrokenPipeError:
+        return _interrupted()
+    except Exception:
+        if interrupted:
+            return _interrupted()
+        raise
+
+
+def _interrupted() -> int:
+    import sys
+
+    try:
+        print("perimeter-defense: interrupted", file=sys.stderr)
+    except BrokenPipeError:
+        pass
+    return 130
+
+
+def _announce_ready() -> None:
+    """Create the file named by ``PERIMETER_DEFENSE_READY_FILE``, if set, once Ctrl-C is
+    handled: a supervisor (or a test) that interrupts the command after it knows the signal
+    cannot land in the interpreter's own start-up, where no program can catch it."""
+    import os
+
+    path = os.environ.get("PERIMETER_DEFENSE_READY_FILE")
+    if path:
+        with open(path, "a"):
             pass
-        return 130
 
 
 if __name__ == "__main__":

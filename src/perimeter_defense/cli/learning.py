@@ -263,7 +263,7 @@ def run_train(args: argparse.Namespace) -> int:
 # dagger
 
 
-def dagger_sizes(text: str) -> tuple[tuple[int, int], ...]:
+def dagger_sizes(text: str) -> tuple[tuple[int, ...], ...]:
     """Argument type of ``--sizes``: ``"10:48,20:24"`` -> ``((10, 48), (20, 24))``."""
     from perimeter_defense.learn.dagger_config import parse_sizes
 
@@ -274,6 +274,7 @@ def dagger_sizes(text: str) -> tuple[tuple[int, int], ...]:
 
 
 def add_dagger(sub: argparse._SubParsersAction) -> None:
+    from perimeter_defense.learn.coordination_inputs import LENGTHS
     from perimeter_defense.learn.dagger_config import EXPERT_SEES, DaggerConfig, format_sizes
 
     d = DaggerConfig()
@@ -298,8 +299,9 @@ def add_dagger(sub: argparse._SubParsersAction) -> None:
         "--sizes",
         type=dagger_sizes,
         default=d.sizes,
-        metavar="N:GAMES,...",
-        help=f"team sizes and games played at each per round (default: {format_sizes(d.sizes)})",
+        metavar="N:GAMES[:EVERY],...",
+        help="team sizes and games played at each per round, optionally the steps between two"
+        f" kept states at that size (default: {format_sizes(d.sizes)})",
     )
     p.add_argument(
         "--record-every",
@@ -362,7 +364,15 @@ def add_dagger(sub: argparse._SubParsersAction) -> None:
         "--sigma",
         type=finite_float,
         default=d.sigma,
-        help=f"width of the kernel matching candidates by position, over R (default: {d.sigma})",
+        help="width of the kernel matching candidates by position, in the units of --lengths"
+        f" (default: {d.sigma})",
+    )
+    net.add_argument(
+        "--lengths",
+        default=d.lengths,
+        choices=LENGTHS,
+        help="units of the input lengths: metres (the same local picture at every N) or radius"
+        f" (over R) (default: {d.lengths})",
     )
     net.add_argument(
         "--no-messages",
@@ -382,6 +392,13 @@ def add_dagger(sub: argparse._SubParsersAction) -> None:
         "--rollout-hold",
         action="store_true",
         help="the network's own games may hold (default: off)",
+    )
+    p.add_argument(
+        "--rollout-replan-every",
+        type=positive_int,
+        default=d.rollout_replan_every,
+        help="the network decides every this many steps in its own games (gnn plays at 10;"
+        f" default: {d.rollout_replan_every})",
     )
     p.add_argument(
         "--no-round0-previous",
@@ -447,6 +464,8 @@ def dagger_config(args: argparse.Namespace):
         expert_sees=args.expert_sees,
         rollout_hold=args.rollout_hold,
         round0_previous=args.round0_previous,
+        lengths=args.lengths,
+        rollout_replan_every=args.rollout_replan_every,
         rules=build_rules(args),
     )
 

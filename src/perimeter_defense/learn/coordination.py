@@ -1,8 +1,13 @@
 """A learned coordination policy: decentralised assignment with no hand-written negotiation.
 
 Each defender describes each of its ``N_A^f`` candidate intruders in its own frame (relative
-azimuth, elevation, ``r / R``, payoff ``p* / R``, the intruder's ground position relative to the
-defender rotated into its frame, and whether it was the defender's previous target). A few
+azimuth, elevation, distance, payoff ``p*``, the intruder's ground position relative to the
+defender rotated into its frame, and whether it was the defender's previous target). Lengths are
+in metres (``lengths="metres"``, arc lengths ``R dpsi`` and ``R phi_D``, the intruder's distance
+``r - R`` to the perimeter): the scenario keeps the density of agents constant as ``N`` grows
+(``R = sqrt(N / 10)``), so a local situation looks the same at every team size in metres, while
+in units of ``R`` (``lengths="radius"``, the first networks' inputs) the same neighbourhood
+shrinks tenfold from N = 10 to N = 1000. A few
 rounds of learned message passing then run over the communication graph (each round is one
 hop, so ``rounds <= K`` keeps the decision inside the ``K``-hop neighbourhood):
 
@@ -24,7 +29,7 @@ All tensors are per defender or per edge (edges of the symmetrised communication
 from __future__ import annotations
 
 import os
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numba
@@ -34,147 +39,34 @@ from torch import nn
 
 from perimeter_defense.errors import PerimeterDefenseError
 from perimeter_defense.learn.checkpoint import read_checkpoint_file
-from perimeter_defense.learn.features import (
-    LABELLED,
-    NO_TARGET,
-    expert_slots,
-    local_candidate_payoffs,
+from perimeter_defense.learn.coordination_inputs import (
+    CAND_CHANNELS,
+    LENGTHS,
+    CoordInputs,
+    coord_inputs,
+    edges_from_neighbours,
+    expert_labels,
 )
 from perimeter_defense.learn.models import MAX_CANDIDATES, MAX_HOPS, MAX_WIDTH
 from perimeter_defense.learn.paths import default_checkpoint
 from perimeter_defense.policies.base import Policy
-from perimeter_defense.policies.expert import expert_assignment
 from perimeter_defense.sim.game import Game
-from perimeter_defense.sim.geometry import dome_to_cartesian
-from perimeter_defense.sim.perception import Observation, observe, perceived
+from perimeter_defense.sim.perception import Observation
 
 CHECKPOINT_FORMAT = "perimeter-defense/coordination-v1"
-#: candidate channels: rel. azimuth, elevation, r/R, p*/R, local x, local y (over R), previous
-#: target flag, payoff-negative flag
-CAND_CHANNELS = 8
-
-
-# --------------------------------------------------------------------------- inputs
-@dataclass
-class CoordInputs:
-    """Flat inputs of ``T`` defenders (all games of a batch) and ``E`` directed edges.
-
-    Shapes: cand ``(T, F, C)``, cmask ``(T, F)`` bool, cpos ``(T, F, 2)`` (ground position over
-    ``R``, world frame), rot ``(T, 2)`` (cos, sin of own azimuth), dxyz ``(T, 3)`` (own position
-    over ``r_c``), src/dst ``(E,)`` int64.
-    """
-
-    cand: np.ndarray
-    cmask: np.ndarray
-    cpos: np.ndarray
-    rot: np.ndarray
-    dxyz: np.ndarray
-    src: np.ndarray
-    dst: np.ndarray
-
-    def torch(self) -> dict[str, torch.Tensor]:
-        return {k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in asdict(self).items()}
-
-
-def edges_from_neighbours(
-    neighbours: np.ndarray, mask: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Directed edges of the symmetrised graph (both directions of every kept neighbour),
-    with global indices ``b * N + i``. Shapes: ``(B, N, F_D)`` -> ``(E,)``, ``(E,)``."""
-    b, n, _ = neighbours.shape
-    bi, ni, ki = np.nonzero(mask)
-    a = bi * n + ni
-    c = bi * n + neighbours[bi, ni, ki]
-    s = np.concatenate([a, c])
-    d = np.concatenate([c, a])
-    key = np.unique(s.astype(np.int64) * (b * n) + d)
-    return (key // (b * n)).astype(np.int64), (key % (b * n)).astype(np.int64)
-
-
-def coord_inputs(
-    game: Game, previous: np.ndarray | None, n_candidates: int | None = None
-) -> tuple[CoordInputs, Observation]:
-    """Inputs of every defender of ``game`` (``previous``: ``(B, N)`` last targets or None).
-
-    ``n_candidates``: the ``N_A^f`` the network was trained with, when the game perceives
-    another number. Returns the inputs and the observation (for the candidates' indices)."""
-    perception = game.perception_config
-    if n_candidates is None or n_candidates == perception.n_intruder_features:
-        obs = game.observation()
-    else:
-        obs = observe(
-            game.defenders,
-            game.intruders,
-            game.radius,
-            game.defender_alive,
-            game.intruder_alive,
-            replace(perception, n_intruder_features=n_candidates),
-        )
-    r = game.radius
-    b, n, f = obs.candidates.shape
-    slot_p = local_candidate_payoffs(
-        obs, game.defenders, game.intruders, r, game.config.speed_ratio
-    )
-    cand_idx = np.maximum(obs.candidates, 0)
-    bi = np.arange(b)[:, None, None]
-    cpos = game.intruders[bi, cand_idx] / r  # (B, N, F, 2)
-    psi, phi = game.defenders[..., 0], game.defenders[..., 1]
-    c, s = np.cos(psi), np.sin(psi)
-    ground = np.cos(phi)[..., None] * np.stack([c, s], -1)  # over R
-    rel = cpos - ground[:, :, None, :]
-    lx = c[..., None] * rel[..., 0] + s[..., None] * rel[..., 1]
-    ly = -s[..., None] * rel[..., 0] + c[..., None] * rel[..., 1]
-    prev_flag = np.zeros((b, n, f), np.float32)
-    if previous is not None and previous.shape == (b, n):
-        prev_flag = (obs.candidates == previous[..., None]) & (previous[..., None] >= 0)
-    m = obs.candidate_mask
-    feats = np.concatenate(
-        [
-            obs.intruder_features,
-            slot_p[..., None],
-            lx[..., None],
-            ly[..., None],
-            prev_flag[..., None],
-            (slot_p < 0)[..., None],
-        ],
-        -1,
-    )
-    feats = np.where(m[..., None], feats, 0.0).astype(np.float32)
-    cpos = np.where(m[..., None], cpos, 0.0).astype(np.float32)
-    rc = max(game.perception_config.communication_range, 1e-12)
-    dxyz = dome_to_cartesian(game.defenders, r) / rc
-    src, dst = edges_from_neighbours(obs.neighbours, obs.neighbour_mask)
-    t = b * n
-    return (
-        CoordInputs(
-            feats.reshape(t, f, CAND_CHANNELS),
-            m.reshape(t, f).copy(),
-            cpos.reshape(t, f, 2),
-            np.stack([c, s], -1).reshape(t, 2).astype(np.float32),
-            dxyz.reshape(t, 3).astype(np.float32),
-            src,
-            dst,
-        ),
-        obs,
-    )
-
-
-def expert_labels(game: Game, obs, sees: str = "all") -> np.ndarray:
-    """``(B * N,)`` class of each defender: its expert slot, ``F`` (hold) when the expert gives
-    it no target, ``-1`` (ignored) when dead or the target is not among its candidates.
-
-    ``sees="candidates"``: the expert matches each defender only with its own candidates, so
-    every label is a choice the defender can make."""
-    p = game.negative_payoffs()
-    mask = perceived(obs) if sees == "candidates" else None
-    targets = np.full(p.shape[:2], -1, dtype=np.int64)
-    for k in range(game.batch):
-        targets[k] = expert_assignment(p[k], None if mask is None else mask[k])
-    label, status = expert_slots(obs, targets, game.defender_alive)
-    f = obs.candidates.shape[-1]
-    out = np.where(status == LABELLED, label, -1).astype(np.int64)
-    out = np.where(status == NO_TARGET, f, out)
-    return out.reshape(-1)
+__all__ = [
+    "CAND_CHANNELS",
+    "CoordConfig",
+    "CoordInputs",
+    "CoordinationNetwork",
+    "CoordinationPolicy",
+    "NoCommunicationPolicy",
+    "coord_inputs",
+    "edges_from_neighbours",
+    "expert_labels",
+    "load_coord",
+    "save_coord",
+]
 
 
 # --------------------------------------------------------------------------- model
@@ -185,9 +77,11 @@ class CoordConfig:
     message: int = 32
     rounds: int = 3
     sigma: float = 0.02
-    """Width of the position-matching kernel, in units of R."""
+    """Width of the position-matching kernel, in the units of ``lengths``."""
     use_messages: bool = True
     """False: no communication at all (the ``mlp`` policy)."""
+    lengths: str = "metres"
+    """Units of the input lengths: ``metres`` or ``radius`` (over R, release 0.2.0's)."""
 
     def __post_init__(self) -> None:
         for name, value, top in (
@@ -202,6 +96,10 @@ class CoordConfig:
                 )
         if not 0 < self.sigma < 10:
             raise PerimeterDefenseError(f"sigma must lie in (0, 10); got {self.sigma!r}")
+        if self.lengths not in LENGTHS:
+            raise PerimeterDefenseError(
+                f"lengths must be one of {', '.join(LENGTHS)}; got {self.lengths!r}"
+            )
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -427,7 +325,8 @@ def load_coord(path: str | os.PathLike) -> tuple[CoordinationNetwork, dict]:
     path = Path(path)
     data = read_checkpoint_file(path, CHECKPOINT_FORMAT)
     try:
-        config = CoordConfig(**data["config"])
+        # networks saved before the lengths field saw lengths over R
+        config = CoordConfig(**{"lengths": "radius", **data["config"]})
         state = data["state_dict"]
         bad = [k for k, v in state.items() if v.is_floating_point() and not torch.isfinite(v).all()]
         if bad:
@@ -494,13 +393,15 @@ class CoordinationPolicy(Policy):
         self._last = None
 
     def logits(self, game: Game) -> tuple[np.ndarray, Observation, CoordInputs]:
-        inputs, obs = coord_inputs(game, self.previous, self.model.config.n_candidates)
+        cfg = self.model.config
+        inputs, obs = coord_inputs(game, self.previous, cfg.n_candidates, cfg.lengths)
         out = self.model.decide(**inputs.torch())
         return out.numpy(), obs, inputs
 
     def forward_pass(self, game: Game):
         """A call of the network alone on this game's inputs (for timing)."""
-        inputs, _ = coord_inputs(game, self.previous, self.model.config.n_candidates)
+        cfg = self.model.config
+        inputs, _ = coord_inputs(game, self.previous, cfg.n_candidates, cfg.lengths)
         tensors = inputs.torch()
 
         def forward() -> None:

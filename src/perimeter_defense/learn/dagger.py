@@ -100,6 +100,7 @@ def collect(
     use_previous: bool = True,
     label_sees: str = "all",
     rules: Rules | None = None,
+    lengths: str = "metres",
 ) -> dict[str, np.ndarray]:
     """States of ``games`` N-vs-N games played by ``policy`` under ``rules``, one kept every
     ``record_every`` steps, each labelled by the expert (``rules``: default ``Rules()``).
@@ -123,7 +124,7 @@ def collect(
     replan, since, step = True, 0, 0
     while not game.done.all():
         if step % record_every == 0:
-            inputs, obs = coord_inputs(game, prev if use_previous else None)
+            inputs, obs = coord_inputs(game, prev if use_previous else None, lengths=lengths)
             label = expert_labels(game, obs, label_sees).reshape(games, n)
             live = ~game.done
             f = obs.candidates.shape[-1]
@@ -184,7 +185,7 @@ def check_round(
         PerimeterDefenseError: naming the first member that is missing, extra or wrong.
     """
     where = str(path)
-    expected = {f"n{n}_{k}" for n, _ in config.sizes for k in FIELDS}
+    expected = {f"n{pair[0]}_{k}" for pair in config.sizes for k in FIELDS}
     missing = sorted(expected - set(arrays))
     if missing:
         raise PerimeterDefenseError(f"{where!r} lacks {missing[0]} ({len(missing)} missing)")
@@ -193,7 +194,7 @@ def check_round(
         raise PerimeterDefenseError(f"{where!r} holds {extra[0]!r}, which the recipe never writes")
     f, fd = config.n_candidates, config.rules.perception.n_defender_features
     groups: dict[int, dict[str, np.ndarray]] = {}
-    for n, _ in config.sizes:
+    for n, *_ in config.sizes:
         g = {k: arrays[f"n{n}_{k}"] for k in FIELDS}
         s = g["label"].shape[0] if g["label"].ndim else 0
         if s == 0:
@@ -590,7 +591,7 @@ def _run(
 def _collect_round(config: DaggerConfig, out: Path, r: int) -> dict[int, dict[str, np.ndarray]]:
     """The states of round ``r``: the expert's games (r = 0) or the previous network's."""
     new = {}
-    for n, games in config.sizes:
+    for n, games, *_ in config.sizes:
         seed = TRAIN_SEED_BASE + 10_000 * r + 100 * n + config.seed * 1_000_000
         if r == 0:
             policy: Policy = ExpertPolicy()
@@ -599,17 +600,18 @@ def _collect_round(config: DaggerConfig, out: Path, r: int) -> dict[int, dict[st
             policy = CoordinationPolicy(
                 out / model_name(r - 1), allow_hold=config.rollout_hold, threads=None
             )
-            replan = 1
+            replan = config.rollout_replan_every
         new[n] = collect(
             policy,
             n,
             games,
             seed,
-            config.record_every,
+            config.every(n),
             replan,
             max_states=config.max_states,
             use_previous=(r > 0 or config.round0_previous),
             label_sees=config.expert_sees,
             rules=config.rules,
+            lengths=config.lengths,
         )
     return new

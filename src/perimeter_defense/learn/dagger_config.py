@@ -22,6 +22,8 @@ EXPERT_SEES = ("all", "candidates")
 #: round keeps every state of its games in memory.
 MAX_TEAM_SIZE = 10_000
 MAX_GAMES = 100_000
+#: Largest record interval of one entry of ``sizes`` (steps).
+MAX_RECORD_EVERY = 1_000_000
 
 
 @dataclass(frozen=True)
@@ -35,10 +37,11 @@ class DaggerConfig:
 
     rounds: int = 3
     """DAgger rounds after the expert's round 0."""
-    sizes: tuple[tuple[int, int], ...] = ((10, 48), (20, 24), (40, 12), (100, 4))
-    """Team sizes N and the games played at each per round, as (N, games) pairs."""
+    sizes: tuple[tuple[int, ...], ...] = ((10, 48), (20, 24), (40, 12), (100, 4))
+    """Team sizes N and the games played at each per round, as (N, games) pairs, or
+    (N, games, every) to keep one state every ``every`` steps at that size."""
     record_every: int = 10
-    """Keep one state every this many steps of each game."""
+    """Keep one state every this many steps of each game (where ``sizes`` names none)."""
     max_states: int | None = None
     """Keep at most this many states per team size and round (None: all)."""
     epochs: int = 8
@@ -70,13 +73,26 @@ class DaggerConfig:
     """Let the network's hold logit win in its own rollouts."""
     round0_previous: bool = True
     """Give round 0's states (the expert's games) the previous-target input."""
+    lengths: str = "metres"
+    """Units of the network's input lengths: metres (the same local picture at every N) or
+    radius (over R, release 0.2.0's)."""
+    rollout_replan_every: int = 1
+    """The network decides every this many steps (and at every event) in its own games:
+    the rate it is played at, 10 for ``gnn``."""
     rules: Rules = Rules()
     """Game rules, perception and scenario family of the recorded games."""
 
     def __post_init__(self) -> None:
         for name in ("rounds", "seed"):
             _check_int(name, getattr(self, name), 0)
-        for name in ("record_every", "epochs", "epochs_later", "hidden", "message"):
+        for name in (
+            "record_every",
+            "epochs",
+            "epochs_later",
+            "hidden",
+            "message",
+            "rollout_replan_every",
+        ):
             _check_int(name, getattr(self, name), 1)
         _check_int("rounds_mp", self.rounds_mp, 0)
         for name in ("max_states", "epochs_last"):
@@ -93,6 +109,19 @@ class DaggerConfig:
                 f"expert_sees must be one of {', '.join(EXPERT_SEES)}; got {self.expert_sees!r}"
             )
         check_sizes(self.sizes)
+        from perimeter_defense.learn.coordination_inputs import LENGTHS
+
+        if self.lengths not in LENGTHS:
+            raise PerimeterDefenseError(
+                f"lengths must be one of {', '.join(LENGTHS)}; got {self.lengths!r}"
+            )
+
+    def every(self, n: int) -> int:
+        """Steps between two kept states at team size ``n``."""
+        for pair in self.sizes:
+            if pair[0] == n and len(pair) == 3:
+                return pair[2]
+        return self.record_every
 
     @property
     def n_candidates(self) -> int:
@@ -116,6 +145,7 @@ class DaggerConfig:
             rounds=self.rounds_mp,
             sigma=self.sigma,
             use_messages=self.use_messages,
+            lengths=self.lengths,
         )
 
     def to_json(self) -> dict[str, Any]:
@@ -133,48 +163,55 @@ def _check_int(name: str, value: Any, low: int) -> None:
 
 
 def check_sizes(sizes: Any) -> None:
-    """Raise unless ``sizes`` is a non-empty tuple of distinct ``(N, games)`` pairs in bounds."""
+    """Raise unless ``sizes`` is a non-empty tuple of distinct ``(N, games)`` or
+    ``(N, games, every)`` entries in bounds."""
     if not isinstance(sizes, tuple) or not sizes:
         raise PerimeterDefenseError(f"sizes must be a non-empty tuple of (N, games); got {sizes!r}")
     seen: set[int] = set()
     for pair in sizes:
-        if not (isinstance(pair, tuple) and len(pair) == 2):
+        if not (isinstance(pair, tuple) and len(pair) in (2, 3)):
             raise PerimeterDefenseError(f"sizes must hold (N, games) pairs; got {pair!r}")
-        n, games = pair
-        for what, value, top in (("team size", n, MAX_TEAM_SIZE), ("games", games, MAX_GAMES)):
+        n, games = pair[:2]
+        limits = [("team size", n, MAX_TEAM_SIZE), ("games", games, MAX_GAMES)]
+        if len(pair) == 3:
+            limits.append(("record interval", pair[2], MAX_RECORD_EVERY))
+        text = ":".join(map(str, pair))
+        for what, value, top in limits:
             if not isinstance(value, int) or isinstance(value, bool) or not 1 <= value <= top:
                 raise PerimeterDefenseError(
-                    f"{what} of {n}:{games} must be an integer in [1, {top}]; got {value!r}"
+                    f"{what} of {text} must be an integer in [1, {top}]; got {value!r}"
                 )
         if n in seen:
             raise PerimeterDefenseError(f"team size {n} is given twice in sizes")
         seen.add(n)
 
 
-def parse_sizes(text: str) -> tuple[tuple[int, int], ...]:
-    """``"10:48,40:12"`` -> ``((10, 48), (40, 12))`` (team size: games per round).
+def parse_sizes(text: str) -> tuple[tuple[int, ...], ...]:
+    """``"10:48,1000:1:200"`` -> ``((10, 48), (1000, 1, 200))`` (team size: games per round,
+    and optionally the steps between two kept states at that size).
 
     Raises:
-        PerimeterDefenseError: an item that is not ``N:GAMES`` with integers in bounds.
+        PerimeterDefenseError: an item that is not ``N:GAMES[:EVERY]`` with integers in bounds.
     """
     pairs = []
     for part in text.split(","):
-        n, sep, games = part.strip().partition(":")
-        if not sep or not n.strip() or not games.strip():
+        items = part.strip().split(":")
+        if len(items) not in (2, 3) or not all(item.strip() for item in items):
             raise PerimeterDefenseError(
-                f"expected N:GAMES pairs such as 10:48,20:24; got {part.strip()!r}"
+                f"expected N:GAMES or N:GAMES:EVERY items such as 10:48,1000:1:200; "
+                f"got {part.strip()!r}"
             )
         try:
-            pairs.append((int(n), int(games)))
+            pairs.append(tuple(int(item) for item in items))
         except ValueError:
             raise PerimeterDefenseError(
-                f"expected integers in N:GAMES; got {part.strip()!r}"
+                f"expected integers in N:GAMES[:EVERY]; got {part.strip()!r}"
             ) from None
     sizes = tuple(pairs)
     check_sizes(sizes)
     return sizes
 
 
-def format_sizes(sizes: tuple[tuple[int, int], ...]) -> str:
+def format_sizes(sizes: tuple[tuple[int, ...], ...]) -> str:
     """The inverse of :func:`parse_sizes`."""
-    return ",".join(f"{n}:{games}" for n, games in sizes)
+    return ",".join(":".join(map(str, pair)) for pair in sizes)

@@ -39,10 +39,62 @@ def expert_assignment(payoffs: np.ndarray, mask: np.ndarray | None = None) -> np
             )
         allowed &= mask
     targets = np.full(payoffs.shape[0], -1, dtype=np.int64)
-    rows = np.flatnonzero(allowed.any(axis=1))
-    cols = np.flatnonzero(allowed.any(axis=0))
-    if rows.size == 0:
+    if mask is not None:
+        # a mask (each defender's own candidates) leaves a sparse graph: its connected
+        # components are independent assignments, each far smaller than the whole
+        for rows, cols in _components(allowed):
+            _assign(payoffs, allowed, rows, cols, targets)
         return targets
+    _assign(
+        payoffs,
+        allowed,
+        np.flatnonzero(allowed.any(axis=1)),
+        np.flatnonzero(allowed.any(axis=0)),
+        targets,
+    )
+    return targets
+
+
+def _components(allowed: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    """(rows, columns) of each connected component of the bipartite graph of ``allowed``
+    that holds at least one pair."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    n, m = allowed.shape
+    r, c = np.nonzero(allowed)
+    if r.size == 0:
+        return []
+    graph = coo_matrix((np.ones(r.size), (r, n + c)), shape=(n + m, n + m))
+    _, label = connected_components(graph, directed=False)
+    row_label, col_label = label[:n], label[n:]
+    used = np.unique(row_label[r])
+    order_r = np.argsort(row_label, kind="stable")
+    order_c = np.argsort(col_label, kind="stable")
+    bounds_r = (
+        np.searchsorted(row_label[order_r], used, side="left"),
+        np.searchsorted(row_label[order_r], used, side="right"),
+    )
+    bounds_c = (
+        np.searchsorted(col_label[order_c], used, side="left"),
+        np.searchsorted(col_label[order_c], used, side="right"),
+    )
+    return [
+        (order_r[bounds_r[0][k] : bounds_r[1][k]], order_c[bounds_c[0][k] : bounds_c[1][k]])
+        for k in range(used.size)
+    ]
+
+
+def _assign(
+    payoffs: np.ndarray,
+    allowed: np.ndarray,
+    rows: np.ndarray,
+    cols: np.ndarray,
+    targets: np.ndarray,
+) -> None:
+    """Write into ``targets`` the maximum matching of the sub-problem ``rows x cols``."""
+    if rows.size == 0:
+        return
     # only defenders and intruders with at least one negative pair can take part
     sub_allowed = allowed[np.ix_(rows, cols)]
     sub = np.where(sub_allowed, payoffs[np.ix_(rows, cols)], 0.0)
@@ -51,7 +103,6 @@ def expert_assignment(payoffs: np.ndarray, mask: np.ndarray | None = None) -> np
     r, c = linear_sum_assignment(cost)
     keep = sub_allowed[r, c]
     targets[rows[r[keep]]] = cols[c[keep]]
-    return targets
 
 
 def brute_force_assignment(payoffs: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from perimeter_defense.policies.base import Policy
@@ -19,6 +21,7 @@ def play(
     record: bool = False,
     record_every: int = 1,
     progress: bool = False,
+    on_decision: Callable[[Game, np.ndarray], None] | None = None,
 ) -> GameResult:
     """Play a batch of games to the end with one policy.
 
@@ -31,6 +34,8 @@ def play(
         record: keep snapshots of game 0 for pictures.
         record_every: keep one snapshot every this many steps.
         progress: show a progress bar over simulated time.
+        on_decision: called with the game and the targets after every decision of the
+            policy (measurements such as :mod:`perimeter_defense.experiments.pursuit`).
     """
     if scenario.overrides:
         config = apply_overrides(config, scenario.overrides)
@@ -51,6 +56,8 @@ def play(
             targets = policy.act(game)
             opponents = game.intruder_opponents(targets)
             since = 0
+            if on_decision is not None:
+                on_decision(game, targets)
         if record and int(game.steps[0]) % record_every == 0:
             history.append(game.snapshot(targets))
         event = game.step(targets, opponents)

@@ -1,0 +1,92 @@
+"""Duplicate pursuit: how often two or more defenders chase the same intruder.
+
+A defender that pursues an intruder another defender already pursues is wasted unless it wins
+the race: captures are one-to-one (a capture consumes both agents), so every extra pursuer of
+one intruder is a defender that cannot catch anybody else meanwhile. Measured at every decision
+of a policy, over whole games.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from perimeter_defense.policies.registry import make_policy, policy_spec
+from perimeter_defense.policies.rollout import play
+from perimeter_defense.sim.game import Game
+from perimeter_defense.sim.rules import Rules
+from perimeter_defense.sim.scenarios import sample_scenario
+
+
+def pursuit_counts(targets: np.ndarray, n_intruders: int) -> tuple[int, int, int]:
+    """``(pursuing defenders, pursued intruders, intruders with >= 2 pursuers)`` of one
+    game's targets ``(N,)`` (``-1``: no target)."""
+    chosen = targets[targets >= 0]
+    pursuers = np.bincount(chosen, minlength=n_intruders)
+    return int(chosen.size), int((pursuers > 0).sum()), int((pursuers > 1).sum())
+
+
+@dataclass
+class PursuitTally:
+    """Sums of :func:`pursuit_counts` over the decisions of a batch of games."""
+
+    defenders: int = 0
+    intruders: int = 0
+    duplicated: int = 0
+
+    def __call__(self, game: Game, targets: np.ndarray) -> None:
+        m = game.intruders.shape[1]
+        for k in np.flatnonzero(~game.done):
+            d, i, dup = pursuit_counts(np.where(game.defender_alive[k], targets[k], -1), m)
+            self.defenders += d
+            self.intruders += i
+            self.duplicated += dup
+
+    @property
+    def duplicate_fraction(self) -> float:
+        """Of the intruders pursued at a decision, the fraction pursued by two or more."""
+        return self.duplicated / max(self.intruders, 1)
+
+
+def duplicate_pursuit(
+    policy: str,
+    n: int,
+    games: int,
+    seed: int,
+    rules: Rules | None = None,
+    checkpoint: str | None = None,
+) -> dict:
+    """The duplicate-pursuit fraction of ``policy`` over ``games`` paired N-vs-N games
+    (seeds ``seed``...), one game at a time as ``evaluate`` plays them, with their captures."""
+    rules = rules if rules is not None else Rules()
+    spec = policy_spec(policy)
+    game_rules = replace(rules.game, replan_every=spec.replan_every)
+    fractions, caught = [], []
+    total = PursuitTally()
+    for t in range(games):
+        tally = PursuitTally()
+        options: dict[str, Any] = {"checkpoint": checkpoint} if checkpoint else {}
+        scenario = sample_scenario(n, seed=seed + t, config=rules.scenario)
+        result = play(
+            scenario,
+            make_policy(policy, **options),
+            game_rules,
+            rules.perception,
+            seed=seed + t,
+            on_decision=tally,
+        )
+        fractions.append(tally.duplicate_fraction)
+        caught.append(float(result.captures[0]) / n)
+        total.intruders += tally.intruders
+        total.duplicated += tally.duplicated
+    return {
+        "policy": policy,
+        "team_size": n,
+        "games": games,
+        "seed": seed,
+        "duplicate_fraction": total.duplicate_fraction,
+        "duplicate_fraction_per_game": fractions,
+        "fraction_caught_per_game": caught,
+    }

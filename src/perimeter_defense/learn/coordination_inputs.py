@@ -1,0 +1,178 @@
+"""Inputs and labels of the coordination network (:mod:`.coordination`), built without PyTorch.
+
+Each defender describes each of its ``N_A^f`` candidates by ``CAND_CHANNELS`` numbers in its own
+frame; lengths are in metres (``lengths="metres"``) or over ``R`` (``lengths="radius"``, the
+first networks' inputs). In metres a local situation looks the same at every team size, since
+the default scenario keeps the density of agents constant (``R = sqrt(N / 10)``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, replace
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from perimeter_defense.errors import PerimeterDefenseError
+from perimeter_defense.learn.features import (
+    LABELLED,
+    NO_TARGET,
+    expert_slots,
+    local_candidate_payoffs,
+)
+from perimeter_defense.policies.expert import expert_assignment
+from perimeter_defense.sim.game import Game
+from perimeter_defense.sim.geometry import dome_to_cartesian
+from perimeter_defense.sim.perception import Observation, observe, perceived
+
+if TYPE_CHECKING:
+    import torch
+
+#: candidate channels: rel. azimuth, elevation, distance, payoff, local x, local y (each a
+#: length, see ``LENGTHS``), previous target flag, payoff-negative flag
+CAND_CHANNELS = 8
+#: Units of the lengths a network sees: metres (scale-free at the default density) or over R.
+LENGTHS = ("metres", "radius")
+#: Largest length, in metres, fed to a ``lengths="metres"`` network (the far side of a
+#: 1000-agent arena; farther candidates read as this far).
+LENGTH_CLIP = 50.0
+
+
+# --------------------------------------------------------------------------- inputs
+@dataclass
+class CoordInputs:
+    """Flat inputs of ``T`` defenders (all games of a batch) and ``E`` directed edges.
+
+    Shapes: cand ``(T, F, C)``, cmask ``(T, F)`` bool, cpos ``(T, F, 2)`` (ground position over
+    ``R``, world frame), rot ``(T, 2)`` (cos, sin of own azimuth), dxyz ``(T, 3)`` (own position
+    over ``r_c``), src/dst ``(E,)`` int64.
+    """
+
+    cand: np.ndarray
+    cmask: np.ndarray
+    cpos: np.ndarray
+    rot: np.ndarray
+    dxyz: np.ndarray
+    src: np.ndarray
+    dst: np.ndarray
+
+    def torch(self) -> dict[str, torch.Tensor]:
+        import torch
+
+        return {k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in asdict(self).items()}
+
+
+def edges_from_neighbours(
+    neighbours: np.ndarray, mask: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Directed edges of the symmetrised graph (both directions of every kept neighbour),
+    with global indices ``b * N + i``. Shapes: ``(B, N, F_D)`` -> ``(E,)``, ``(E,)``."""
+    b, n, _ = neighbours.shape
+    bi, ni, ki = np.nonzero(mask)
+    a = bi * n + ni
+    c = bi * n + neighbours[bi, ni, ki]
+    s = np.concatenate([a, c])
+    d = np.concatenate([c, a])
+    key = np.unique(s.astype(np.int64) * (b * n) + d)
+    return (key // (b * n)).astype(np.int64), (key % (b * n)).astype(np.int64)
+
+
+def coord_inputs(
+    game: Game,
+    previous: np.ndarray | None,
+    n_candidates: int | None = None,
+    lengths: str = "metres",
+) -> tuple[CoordInputs, Observation]:
+    """Inputs of every defender of ``game`` (``previous``: ``(B, N)`` last targets or None).
+
+    ``n_candidates``: the ``N_A^f`` the network was trained with, when the game perceives
+    another number. ``lengths``: one of ``LENGTHS``. Returns the inputs and the observation
+    (for the candidates' indices)."""
+    if lengths not in LENGTHS:
+        raise PerimeterDefenseError(f"lengths must be one of {', '.join(LENGTHS)}; got {lengths!r}")
+    perception = game.perception_config
+    if n_candidates is None or n_candidates == perception.n_intruder_features:
+        obs = game.observation()
+    else:
+        obs = observe(
+            game.defenders,
+            game.intruders,
+            game.radius,
+            game.defender_alive,
+            game.intruder_alive,
+            replace(perception, n_intruder_features=n_candidates),
+        )
+    r = game.radius
+    b, n, f = obs.candidates.shape
+    slot_p = local_candidate_payoffs(
+        obs, game.defenders, game.intruders, r, game.config.speed_ratio
+    )
+    # the unit of every length the network sees: 1 m, or R for the first networks
+    unit = 1.0 if lengths == "metres" else r
+    cand_idx = np.maximum(obs.candidates, 0)
+    bi = np.arange(b)[:, None, None]
+    cpos = game.intruders[bi, cand_idx] / unit  # (B, N, F, 2)
+    psi, phi = game.defenders[..., 0], game.defenders[..., 1]
+    c, s = np.cos(psi), np.sin(psi)
+    ground = (r / unit) * np.cos(phi)[..., None] * np.stack([c, s], -1)
+    rel = cpos - ground[:, :, None, :]
+    lx = c[..., None] * rel[..., 0] + s[..., None] * rel[..., 1]
+    ly = -s[..., None] * rel[..., 0] + c[..., None] * rel[..., 1]
+    prev_flag = np.zeros((b, n, f), np.float32)
+    if previous is not None and previous.shape == (b, n):
+        prev_flag = (obs.candidates == previous[..., None]) & (previous[..., None] >= 0)
+    m = obs.candidate_mask
+    spherical = obs.intruder_features  # [dpsi, phi_D, r / R]
+    if lengths == "metres":
+        spherical = spherical * r - np.array([0.0, 0.0, r])  # [R dpsi, R phi_D, r - R]
+        slot_p = slot_p * r  # p* in seconds, v_D = 1 m/s: a length
+        lx, ly = (np.clip(v, -LENGTH_CLIP, LENGTH_CLIP) for v in (lx, ly))
+        spherical = np.clip(spherical, -LENGTH_CLIP, LENGTH_CLIP)
+        slot_p = np.clip(slot_p, -LENGTH_CLIP, LENGTH_CLIP)
+    feats = np.concatenate(
+        [
+            spherical,
+            slot_p[..., None],
+            lx[..., None],
+            ly[..., None],
+            prev_flag[..., None],
+            (slot_p < 0)[..., None],
+        ],
+        -1,
+    )
+    feats = np.where(m[..., None], feats, 0.0).astype(np.float32)
+    cpos = np.where(m[..., None], cpos, 0.0).astype(np.float32)
+    rc = max(game.perception_config.communication_range, 1e-12)
+    dxyz = dome_to_cartesian(game.defenders, r) / rc
+    src, dst = edges_from_neighbours(obs.neighbours, obs.neighbour_mask)
+    t = b * n
+    return (
+        CoordInputs(
+            feats.reshape(t, f, CAND_CHANNELS),
+            m.reshape(t, f).copy(),
+            cpos.reshape(t, f, 2),
+            np.stack([c, s], -1).reshape(t, 2).astype(np.float32),
+            dxyz.reshape(t, 3).astype(np.float32),
+            src,
+            dst,
+        ),
+        obs,
+    )
+
+
+def expert_labels(game: Game, obs, sees: str = "all") -> np.ndarray:
+    """``(B * N,)`` class of each defender: its expert slot, ``F`` (hold) when the expert gives
+    it no target, ``-1`` (ignored) when dead or the target is not among its candidates.
+
+    ``sees="candidates"``: the expert matches each defender only with its own candidates, so
+    every label is a choice the defender can make."""
+    p = game.negative_payoffs()
+    mask = perceived(obs) if sees == "candidates" else None
+    targets = np.full(p.shape[:2], -1, dtype=np.int64)
+    for k in range(game.batch):
+        targets[k] = expert_assignment(p[k], None if mask is None else mask[k])
+    label, status = expert_slots(obs, targets, game.defender_alive)
+    f = obs.candidates.shape[-1]
+    out = np.where(status == LABELLED, label, -1).astype(np.int64)
+    out = np.where(status == NO_TARGET, f, out)
+    return out.reshape(-1)
