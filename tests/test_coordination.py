@@ -130,3 +130,35 @@ def test_decision_rate_reuses_the_last_logits_between_decisions(checkpoint):
     np.testing.assert_array_equal(after[0, kept], first[0, kept])
     with pytest.raises(Exception, match="decide_every"):
         CoordinationPolicy(checkpoint, decide_every=0)
+
+
+@pytest.mark.parametrize("n", [10, 90])
+def test_lengths_in_metres_are_the_radius_inputs_times_r(n):
+    """``lengths="metres"`` gives the same picture as ``"radius"`` with every length times
+    ``R`` (the intruder's distance as ``r - R``, the perimeter's distance): at N = 10, R = 1."""
+    game = Game(sample_scenario(n, seed=2))
+    r = game.radius
+    metres, _ = coord_inputs(game, None, lengths="metres")
+    radius, _ = coord_inputs(game, None, lengths="radius")
+    m = metres.cmask
+    assert np.array_equal(m, radius.cmask)
+    for k in (0, 1, 4, 5):  # R dpsi, R phi_D, local x, local y
+        np.testing.assert_allclose(metres.cand[..., k][m], r * radius.cand[..., k][m], atol=1e-4)
+    np.testing.assert_allclose(metres.cand[..., 2][m], r * radius.cand[..., 2][m] - r, atol=1e-4)
+    np.testing.assert_allclose(metres.cand[..., 3][m], r * radius.cand[..., 3][m], atol=1e-4)
+    np.testing.assert_allclose(metres.cpos, r * radius.cpos, atol=1e-4)
+    np.testing.assert_array_equal(metres.cand[..., 6:], radius.cand[..., 6:])
+
+
+def test_a_network_saved_before_the_lengths_field_reads_lengths_over_r(tmp_path):
+    from perimeter_defense.learn.coordination import load_coord
+
+    model = CoordinationNetwork(CoordConfig(hidden=8, message=4, rounds=1, lengths="radius"))
+    path = tmp_path / "old.pt"
+    save_coord(model, path)
+    data = torch.load(path, weights_only=False)
+    del data["config"]["lengths"]
+    torch.save(data, path)
+    assert load_coord(path)[0].config.lengths == "radius"
+    with pytest.raises(Exception, match="lengths"):
+        CoordConfig(lengths="feet")

@@ -25,7 +25,11 @@ from perimeter_defense.learn.dagger import (  # noqa: E402
     round_bytes,
     run_dagger,
 )
-from perimeter_defense.learn.dagger_config import DaggerConfig, parse_sizes  # noqa: E402
+from perimeter_defense.learn.dagger_config import (  # noqa: E402
+    DaggerConfig,
+    format_sizes,
+    parse_sizes,
+)
 from perimeter_defense.policies.expert import ExpertPolicy  # noqa: E402
 from perimeter_defense.sim.rules import Rules  # noqa: E402
 
@@ -82,6 +86,10 @@ def reference(tmp_path_factory) -> dict[str, bytes]:
         {"lr": float("nan")},
         {"max_states": 0},
         {"expert_sees": "some"},
+        {"lengths": "feet"},
+        {"rollout_replan_every": 0},
+        {"sizes": ((10, 1, 0),)},
+        {"sizes": ((10, 1, 2, 3),)},
     ],
 )
 def test_config_refuses_bad_values(options):
@@ -91,8 +99,14 @@ def test_config_refuses_bad_values(options):
 
 def test_sizes_parse_and_refuse_in_one_line():
     assert parse_sizes("10:48, 40:12") == ((10, 48), (40, 12))
+    assert parse_sizes("10:48,1000:1:200") == ((10, 48), (1000, 1, 200))
+    assert format_sizes(parse_sizes("10:48,1000:1:200")) == "10:48,1000:1:200"
+    config = DaggerConfig(sizes=parse_sizes("10:48,1000:1:200"), record_every=7)
+    assert (config.every(10), config.every(1000)) == (7, 200)
     for bad, message in (
         ("10", "N:GAMES"),
+        ("10:1:2:3", "N:GAMES"),
+        ("10:1:0", "record interval"),
         ("10:abc", "integers"),
         ("0:1", "team size"),
         ("4:0", "games"),

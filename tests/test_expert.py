@@ -62,3 +62,24 @@ def test_bad_shapes_are_rejected():
         expert_assignment(np.zeros(3))
     with pytest.raises(PerimeterDefenseError, match="mask shape"):
         expert_assignment(np.zeros((2, 2)), np.zeros((3, 2), dtype=bool))
+
+
+def test_masked_expert_by_components_matches_the_whole_assignment(rng):
+    """Under a sparse candidate mask the expert solves each connected component alone; the
+    count and value of its matching equal those of one assignment over every pair."""
+    from scipy.optimize import linear_sum_assignment
+
+    for _ in range(30):
+        n, m = rng.integers(5, 60, size=2)
+        payoffs = rng.normal(size=(n, m))
+        mask = rng.random((n, m)) < 3.0 / m
+        targets = expert_assignment(payoffs, mask)
+        allowed = mask & (payoffs < 0)
+        big = 1.0 + 2.0 * min(n, m) * float(np.abs(payoffs).max())
+        r, c = linear_sum_assignment(np.where(allowed, payoffs - big, 0.0))
+        whole = np.full(n, -1)
+        whole[r[allowed[r, c]]] = c[allowed[r, c]]
+        assert matching_score(payoffs, targets) == pytest.approx(matching_score(payoffs, whole))
+        chosen = targets >= 0
+        assert allowed[np.flatnonzero(chosen), targets[chosen]].all()
+        assert len(set(targets[chosen].tolist())) == int(chosen.sum())

@@ -1,0 +1,22 @@
+"""Duplicate pursuit: intruders chased by two or more defenders."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from perimeter_defense.experiments.pursuit import duplicate_pursuit, pursuit_counts
+
+
+def test_counts_pursuers_per_intruder():
+    assert pursuit_counts(np.array([0, 0, 1, -1, 2, 2, 2]), 4) == (6, 3, 2)
+    assert pursuit_counts(np.array([-1, -1]), 3) == (0, 0, 0)
+
+
+def test_the_expert_never_sends_two_defenders_after_one_intruder():
+    out = duplicate_pursuit("expert", 10, 2, seed=5)
+    assert out["duplicate_fraction"] == 0.0
+    assert len(out["fraction_caught_per_game"]) == 2
+
+
+def test_greedy_sends_many():
+    assert duplicate_pursuit("greedy", 20, 1, seed=5)["duplicate_fraction"] > 0.3
