@@ -94,6 +94,27 @@ def test_a_new_section_is_one_function(monkeypatch):
     assert "PASS  toy answer: 42" in bench.format_report(report)
 
 
+def test_a_section_whose_extra_is_missing_is_skipped_and_the_rest_reported(monkeypatch):
+    from perimeter_defense.errors import MissingExtraError
+
+    def needs_extra(quick):
+        raise MissingExtraError("toy env", "gymnasium", "env")
+
+    def needs_module(quick):
+        raise ModuleNotFoundError("No module named 'nothere'", name="nothere")
+
+    monkeypatch.setattr(bench, "SECTIONS", list(bench.SECTIONS))
+    bench.register_section(measure.Section("missing", "needs an extra", needs_extra))
+    bench.register_section(measure.Section("module", "needs a module", needs_module))
+    bench.register_section(measure.Section("toy", "a toy", lambda quick: {"answer": 1}))
+    report = bench.run_benchmarks(quick=True, sections=["missing", "module", "toy"])
+    assert report["sections"] == {"toy": {"answer": 1.0}}
+    assert set(report["skipped"]) == {"missing", "module"}
+    text = bench.format_report(report)
+    assert '[missing] skipped: toy env needs gymnasium: pip install -e ".[env]"' in text
+    assert "[module] skipped: needs nothere" in text
+
+
 def test_unknown_section_is_a_user_error():
     with pytest.raises(PerimeterDefenseError, match="unknown benchmark section"):
         bench.run_benchmarks(sections=["nope"])

@@ -387,3 +387,45 @@ def test_human_render_without_display_falls_back(monkeypatch):
         e.reset(seed=0)
     e.step({})
     e.close()
+
+
+BLOCK_EXTRAS = """
+import sys
+
+class Block:
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] in ("gymnasium", "pettingzoo", "torchrl", "tensordict"):
+            raise ModuleNotFoundError(f"No module named {name!r}", name=name)
+
+sys.meta_path.insert(0, Block())
+"""
+
+
+def test_the_batched_env_needs_no_extra_and_pettingzoo_names_the_extra():
+    """On the base install (no gymnasium, pettingzoo or torchrl) the batched env imports and
+    steps; the PettingZoo and TorchRL constructors fail in one line naming their extra."""
+    import subprocess
+    import sys
+
+    code = (
+        BLOCK_EXTRAS
+        + """
+from perimeter_defense.env import batched_env
+env = batched_env(num_envs=2)
+env.reset(seed=0)
+print("batched ok")
+from perimeter_defense.errors import MissingExtraError
+for name in ("parallel_env", "torchrl_env"):
+    try:
+        import perimeter_defense.env as pe
+        getattr(pe, name)()
+    except MissingExtraError as exc:
+        print(exc)
+"""
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    lines = out.stdout.splitlines()
+    assert lines[0] == "batched ok"
+    assert lines[1] == 'perimeter_defense.env.parallel_env needs gymnasium: pip install -e ".[env]"'
+    assert lines[2].startswith("torchrl_env needs ") and '".[rl]"' in lines[2]

@@ -13,6 +13,15 @@ class PerimeterDefenseError(ValueError):
     """A user-facing error: bad input, a malformed file, an unknown name."""
 
 
+class MissingExtraError(PerimeterDefenseError):
+    """A feature needs an optional dependency that is not installed (its extra named)."""
+
+    def __init__(self, feature: str, module: str, extra: str) -> None:
+        super().__init__(f'{feature} needs {module}: pip install -e ".[{extra}]"')
+        self.module = module
+        self.extra = extra
+
+
 def check_finite(name: str, values: np.ndarray) -> None:
     """Raise if ``values`` holds NaN or an infinity, naming the first bad entry."""
     bad = ~np.isfinite(values)

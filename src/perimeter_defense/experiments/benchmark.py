@@ -22,7 +22,7 @@ from datetime import datetime, timezone
 
 import numpy as np
 
-from perimeter_defense.errors import PerimeterDefenseError
+from perimeter_defense.errors import MissingExtraError, PerimeterDefenseError
 from perimeter_defense.experiments.benchmark_env import SECTION as ENV_SECTION
 from perimeter_defense.experiments.benchmark_games import LARGE_SIZE, large_section
 from perimeter_defense.experiments.benchmark_learning import (
@@ -178,7 +178,8 @@ def run_benchmarks(
 
     Returns:
         ``{"quick", "started", "finished", "machine", "sections": {name: figures},
-        "seconds": {name: s},
+        "seconds": {name: s}, "skipped": {name: why} (sections whose optional dependency is
+        missing),
         "targets": [{"section", "figure", "label", "value", "threshold", "at_least",
         "unit", "passed"}]}``, JSON-ready.
     """
@@ -197,11 +198,19 @@ def run_benchmarks(
         "machine": _machine(),
         "sections": {},
         "seconds": {},
+        "skipped": {},
         "targets": [],
     }
     for section in chosen:
         start = time.perf_counter()
-        figures = {key: float(value) for key, value in section.run(quick).items()}
+        try:
+            figures = {key: float(value) for key, value in section.run(quick).items()}
+        except MissingExtraError as exc:  # an optional dependency: the other sections still run
+            report["skipped"][section.name] = str(exc)
+            continue
+        except ModuleNotFoundError as exc:
+            report["skipped"][section.name] = f"needs {exc.name}, which is not installed"
+            continue
         report["seconds"][section.name] = time.perf_counter() - start
         report["sections"][section.name] = figures
         for target in section.targets:
@@ -249,6 +258,9 @@ def format_report(report: dict) -> str:
         )
         width = max((len(k) for k in figures), default=0)
         lines.extend(f"  {key:<{width}}  {_number(value)}" for key, value in figures.items())
+    for name, why in report.get("skipped", {}).items():
+        lines.append("")
+        lines.append(f"[{name}] skipped: {why}")
     if report["targets"]:
         lines.append("")
         lines.append("targets")
