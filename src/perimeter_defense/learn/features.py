@@ -171,6 +171,7 @@ def learning_inputs(
     defender_alive: np.ndarray,
     config: FeatureConfig = FeatureConfig(),
     slot_payoffs: np.ndarray | None = None,
+    lengths: str = "radius",
 ) -> LearningInputs:
     """Network inputs from a perception.
 
@@ -183,6 +184,9 @@ def learning_inputs(
         config: which features.
         slot_payoffs: ``(B, N, F_A)`` candidate payoffs over ``R`` (see
             :func:`local_candidate_payoffs`), instead of ``payoffs``.
+        lengths: ``radius`` (``r / R``, ``p* / R``) or ``metres`` (``r`` and ``p*`` as the
+            paper gives them, section 3.2); the two agree at ``R = 1``, where the paper's
+            networks are trained (N = 10).
     """
     if config.payoff_feature:
         if slot_payoffs is not None:
@@ -193,8 +197,13 @@ def learning_inputs(
             slot_p = candidate_payoffs(observation, payoffs, radius)
     else:
         slot_p = np.zeros(observation.candidates.shape, dtype=np.float32)
+    block = intruder_block(observation, slot_p)
+    if lengths == "metres":
+        block[..., 2:4] *= radius
+    elif lengths != "radius":
+        raise PerimeterDefenseError(f"lengths must be radius or metres; got {lengths!r}")
     x = assemble_inputs(
-        intruder_block(observation, slot_p),
+        block,
         observation.candidate_mask,
         observation.defender_features,
         observation.neighbour_mask,

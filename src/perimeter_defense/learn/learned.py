@@ -59,6 +59,9 @@ class LearnedPolicy(Policy):
         negotiation_reach: hops an announcement travels per round; default ``K``, as far as
             the graph filters see.
         threads: torch threads for the whole process (default 1; ``None`` leaves them).
+        lengths: units of the intruder's distance and payoff inputs: ``radius`` (over R,
+            default) or ``metres`` (the paper's, section 3.2). The shipped networks are trained
+            at N = 10, where R = 1 and both agree; they differ only at other sizes.
     """
 
     kind = "gnn"
@@ -73,7 +76,11 @@ class LearnedPolicy(Policy):
         negotiation_rounds: int | None = None,
         negotiation_reach: int | None = None,
         threads: int | None = 1,
+        lengths: str = "radius",
     ) -> None:
+        if lengths not in ("radius", "metres"):
+            raise PerimeterDefenseError(f"lengths must be radius or metres; got {lengths!r}")
+        self.lengths = lengths
         if threads is not None:
             # the network is tiny: extra threads only add synchronisation (measured 6 ms vs
             # 80 ms per decision at N = 100 on a busy 2-core machine)
@@ -185,7 +192,13 @@ class LearnedPolicy(Policy):
                 obs, game.defenders, game.intruders, game.radius, game.config.speed_ratio
             )
         inputs = learning_inputs(
-            obs, game.radius, None, game.defender_alive, self.features, slot_payoffs=slot_p
+            obs,
+            game.radius,
+            None,
+            game.defender_alive,
+            self.features,
+            slot_payoffs=slot_p,
+            lengths=self.lengths,
         )
         return obs, inputs, slot_p
 
@@ -220,12 +233,20 @@ class PaperGNNPolicy(GNNPolicy):
     commit, no negotiation)."""
 
     def __init__(
-        self, checkpoint: str | os.PathLike | None = None, threads: int | None = 1
+        self,
+        checkpoint: str | os.PathLike | None = None,
+        threads: int | None = 1,
+        lengths: str = "radius",
     ) -> None:
         if checkpoint is None:
             checkpoint = default_checkpoint("gnn-paper")
         super().__init__(
-            checkpoint, catchable="any", commit=False, negotiation_rounds=0, threads=threads
+            checkpoint,
+            catchable="any",
+            commit=False,
+            negotiation_rounds=0,
+            threads=threads,
+            lengths=lengths,
         )
         self.name = "gnn-paper"
 
@@ -242,10 +263,18 @@ class PaperMLPPolicy(MLPPolicy):
     of its output at every planning step, with no extra rule."""
 
     def __init__(
-        self, checkpoint: str | os.PathLike | None = None, threads: int | None = 1
+        self,
+        checkpoint: str | os.PathLike | None = None,
+        threads: int | None = 1,
+        lengths: str = "radius",
     ) -> None:
         super().__init__(
-            checkpoint, catchable="any", commit=False, negotiation_rounds=0, threads=threads
+            checkpoint,
+            catchable="any",
+            commit=False,
+            negotiation_rounds=0,
+            threads=threads,
+            lengths=lengths,
         )
         self.name = "mlp-paper"
 
