@@ -167,3 +167,47 @@ def test_messages_are_bounded():
     from perimeter_defense.cli.options import user_message
 
     assert len(user_message("bad value '" + "y" * 5000 + "' " + "z " * 1000)) <= 600
+
+
+def test_a_refused_run_never_deletes_the_holders_lock(tmp_path):
+    """A run refused because another holds the folder leaves the holder's lock in place, so
+    a third run is refused too (the lock cannot be bypassed)."""
+    from perimeter_defense.io import run_folder_lock
+
+    folder = tmp_path / "run"
+    with run_folder_lock(folder, ".x.lock"):
+        inode = (folder / ".x.lock").stat().st_ino
+        for _ in range(2):
+            with pytest.raises(PerimeterDefenseError, match="in use"):
+                with run_folder_lock(folder, ".x.lock"):
+                    pass
+        assert (folder / ".x.lock").stat().st_ino == inode
+
+
+def test_a_run_refused_inside_its_fresh_folder_leaves_none(tmp_path):
+    from perimeter_defense.io import run_folder_lock
+
+    folder = tmp_path / "run"
+    with pytest.raises(PerimeterDefenseError, match="bad recipe"):
+        with run_folder_lock(folder, ".x.lock"):
+            raise PerimeterDefenseError("bad recipe")
+    assert not folder.exists()
+
+
+@pytest.mark.parametrize("kind", ["exclusive", "waiting"])
+def test_a_symlinked_lock_is_refused_and_never_followed(tmp_path, kind):
+    from perimeter_defense.io import exclusive_lock, waiting_lock
+
+    target = tmp_path / "outside"
+    folder = tmp_path / "run"
+    folder.mkdir()
+    (folder / ".x.lock").symlink_to(target)
+    lock = (
+        exclusive_lock(folder / ".x.lock", "run")
+        if kind == "exclusive"
+        else waiting_lock(folder / ".x.lock")
+    )
+    with pytest.raises(PerimeterDefenseError, match="symbolic link"):
+        with lock:
+            pass
+    assert not target.exists()

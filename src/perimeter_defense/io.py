@@ -173,7 +173,7 @@ def exclusive_lock(path: str | os.PathLike, what: str) -> Iterator[None]:
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    fd = _open_lock_file(path)
     try:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -190,12 +190,50 @@ def exclusive_lock(path: str | os.PathLike, what: str) -> Iterator[None]:
         os.close(fd)
 
 
+def _open_lock_file(path: Path) -> int:
+    """A descriptor of the lock file ``path``, created if missing; never through a symbolic
+    link (a link would create or lock a file outside the folder), only a regular file."""
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644)
+    except OSError as exc:
+        if path.is_symlink():
+            raise PerimeterDefenseError(
+                f"lock {str(path)!r} is a symbolic link; remove it (locks are never followed)"
+            ) from None
+        raise PerimeterDefenseError(f"cannot open lock {str(path)!r}: {exc.strerror}") from None
+    if not stat.S_ISREG(os.fstat(fd).st_mode):
+        os.close(fd)
+        raise PerimeterDefenseError(f"lock {str(path)!r} is not a regular file; remove it")
+    return fd
+
+
+@contextlib.contextmanager
+def run_folder_lock(folder: Path, name: str) -> Iterator[None]:
+    """Hold the lock ``folder / name`` of a run for the block, or refuse at once.
+
+    A run refused inside the block (bad recipe, unusable files) in a folder it created itself
+    leaves no folder behind; a run refused because another one holds the lock touches nothing,
+    the holder's lock file least of all.
+    """
+    fresh = not folder.exists()
+    with exclusive_lock(folder / name, f"run folder {str(folder)!r}"):
+        try:
+            yield
+        except PerimeterDefenseError:
+            if fresh:  # we hold the lock: nobody else uses the folder now
+                with contextlib.suppress(OSError):
+                    if [p.name for p in folder.iterdir()] == [name]:
+                        (folder / name).unlink()
+                        folder.rmdir()
+            raise
+
+
 @contextlib.contextmanager
 def waiting_lock(path: str | os.PathLike) -> Iterator[None]:
     """Hold an exclusive lock on ``path`` for a short read-modify-write, waiting for it."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    fd = _open_lock_file(path)
     try:
         fcntl.flock(fd, fcntl.LOCK_EX)
         try:

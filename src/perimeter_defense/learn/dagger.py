@@ -37,11 +37,11 @@ import torch
 from perimeter_defense.errors import PerimeterDefenseError
 from perimeter_defense.io import (
     atomic_path,
-    exclusive_lock,
     npz_arrays,
     read_input_bytes,
     read_input_text,
     remove_stale_temporaries,
+    run_folder_lock,
 )
 from perimeter_defense.learn.coordination import (
     CAND_CHANNELS,
@@ -435,16 +435,8 @@ def run_dagger(
     """
     network = config.network()  # checked before anything touches the disk
     out = Path(out)
-    fresh = not out.exists()
-    try:
-        with exclusive_lock(out / LOCK_FILE, f"run folder {str(out)!r}"):
-            return _run(config, network, out, Path(export) if export else None, log)
-    except PerimeterDefenseError:
-        if fresh:  # refused before any output: leave no folder behind
-            with contextlib.suppress(OSError):
-                (out / LOCK_FILE).unlink()
-                out.rmdir()
-        raise
+    with run_folder_lock(out, LOCK_FILE):
+        return _run(config, network, out, Path(export) if export else None, log)
 
 
 def _check_config_file(out: Path, config: DaggerConfig) -> dict:

@@ -20,7 +20,6 @@ Checkpoints are plain dictionaries of tensors and numbers, read back with
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import hashlib
 import io
@@ -37,9 +36,9 @@ from torch import nn
 from perimeter_defense.errors import PerimeterDefenseError
 from perimeter_defense.io import (
     atomic_write_text,
-    exclusive_lock,
     read_input_bytes,
     remove_stale_temporaries,
+    run_folder_lock,
 )
 from perimeter_defense.learn.checkpoint import CHECKPOINT_FORMAT, load_checkpoint, save_checkpoint
 from perimeter_defense.learn.datagen import (
@@ -328,16 +327,8 @@ def train(
             by default, as a dataset that is still growing or was cut short).
     """
     out = Path(out)
-    fresh = not out.exists()
-    try:
-        with exclusive_lock(out / ".train.lock", f"run folder {str(out)!r}"):
-            return _train(data, out, config, resume, progress, allow_incomplete)
-    except PerimeterDefenseError:
-        if fresh:  # refused before any output: leave no folder behind
-            with contextlib.suppress(OSError):
-                (out / ".train.lock").unlink()
-                out.rmdir()
-        raise
+    with run_folder_lock(out, ".train.lock"):
+        return _train(data, out, config, resume, progress, allow_incomplete)
 
 
 def _train(
