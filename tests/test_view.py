@@ -174,3 +174,26 @@ def test_html_view_draws_in_a_headless_browser(game, tmp_path):
         check=False,
     ).stdout
     assert "slider-container" in dom and "updatemenu" in dom and "gl-container" in dom
+
+
+def test_a_video_ffmpeg_fails_to_finish_never_replaces_the_old_one(game, tmp_path, monkeypatch):
+    """ffmpeg that dies at the trailer (a full disk) is an error naming the file, and the
+    video already there stays as it was."""
+    pytest.importorskip("imageio_ffmpeg")
+    import imageio_ffmpeg
+
+    fake = tmp_path / "ffmpeg"
+    fake.write_text(
+        "#!/bin/sh\ncat > /dev/null\n"
+        "echo 'Error writing trailer of out.mp4: No space left on device' >&2\nexit 1\n"
+    )
+    fake.chmod(0o755)
+    monkeypatch.setattr(imageio_ffmpeg, "get_ffmpeg_exe", lambda: str(fake))
+    history, radius, events = game
+    path = tmp_path / "out.mp4"
+    path.write_bytes(b"the good video")
+    with pytest.raises(OSError, match="No space left") as info:
+        plotting.save_animation(history, radius, path, events=events, max_frames=3)
+    assert info.value.filename == str(path)
+    assert path.read_bytes() == b"the good video"
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".out")] == []

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import tempfile
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
@@ -167,20 +168,58 @@ def _write_gif(path: Path, frames: Iterator[np.ndarray], fps: int) -> None:
 
 
 def _write_mp4(path: Path, frames: Iterator[np.ndarray], size: tuple[int, int], fps: int) -> None:
+    """Pipe the frames through ffmpeg (H.264); raise unless ffmpeg reports success, so a video
+    cut short (a full disk at the trailer, say) never replaces a good file."""
+    import errno
+    import subprocess
+
     import imageio_ffmpeg
 
-    writer = imageio_ffmpeg.write_frames(
+    # H.264 in yuv420p needs even sides: an odd one loses its last row or column
+    width, height = size[0] // 2 * 2, size[1] // 2 * 2
+    command = [
+        imageio_ffmpeg.get_ffmpeg_exe(),
+        "-y",
+        "-loglevel",
+        "error",
+        "-f",
+        "rawvideo",
+        "-pix_fmt",
+        "rgb24",
+        "-s",
+        f"{width}x{height}",
+        "-r",
+        str(fps),
+        "-i",
+        "-",
+        "-c:v",
+        "libx264",
+        "-pix_fmt",
+        "yuv420p",
+        "-f",
+        "mp4",
+        "-movflags",
+        "+faststart",
         str(path),
-        size,
-        fps=fps,
-        codec="libx264",
-        macro_block_size=1,
-        output_params=["-f", "mp4", "-movflags", "+faststart"],
-        ffmpeg_log_level="error",
-    )
-    writer.send(None)
-    try:
-        for frame in frames:
-            writer.send(np.ascontiguousarray(frame))
-    finally:
-        writer.close()
+    ]
+    with tempfile.TemporaryFile() as log:
+        proc = subprocess.Popen(command, stdin=subprocess.PIPE, stdout=log, stderr=log)
+        assert proc.stdin is not None
+        try:
+            for frame in frames:
+                proc.stdin.write(np.ascontiguousarray(frame[:height, :width]).tobytes())
+            proc.stdin.close()
+        except BrokenPipeError:
+            pass  # ffmpeg stopped early: its exit status and log say why
+        except BaseException:
+            proc.kill()
+            proc.wait()
+            raise
+        code = proc.wait()
+        log.seek(0)
+        lines = [x for x in log.read().decode(errors="replace").splitlines() if x.strip()]
+    if code != 0:
+        why = lines[-1].strip() if lines else f"exit status {code}"
+        if "No space left" in why:
+            raise OSError(errno.ENOSPC, "No space left on device", str(path))
+        raise OSError(errno.EIO, f"ffmpeg could not write the video: {why[:200]}", str(path))
