@@ -221,3 +221,8 @@ def test_a_malformed_manifest_is_one_line(tmp_path, manifest):
     (tmp_path / MANIFEST).write_text(json.dumps(manifest))
     with pytest.raises(PerimeterDefenseError, match="parts|part"):
         read_manifest(tmp_path)
+
+
+def test_a_team_too_large_to_label_is_refused_before_any_work():
+    with pytest.raises(PerimeterDefenseError, match="team_size must be at most 5000"):
+        DatagenConfig(samples=10, team_size=20_000)

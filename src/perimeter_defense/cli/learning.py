@@ -471,10 +471,10 @@ def dagger_config(args: argparse.Namespace):
 
 
 def run_dagger(args: argparse.Namespace) -> int:
+    check_output_suffix(args.export, ".pt", "--export")
+    config = dagger_config(args)  # checked before PyTorch is imported: refusals stay fast
     from perimeter_defense.learn.dagger import run_dagger as dagger
 
-    check_output_suffix(args.export, ".pt", "--export")
-    config = dagger_config(args)
     result = dagger(config, args.out, export=args.export, log=lambda line: print(line, flush=True))
     print(f"{len(result['rounds'])} rounds; networks in {args.out}")
     return 0

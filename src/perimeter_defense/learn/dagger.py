@@ -321,14 +321,17 @@ def train_model(
     tr, va = split(groups, 0.1, seed)
     opt = torch.optim.Adam(model.parameters(), lr=lr)
     rng = np.random.default_rng(seed)
-    plan = [chunks(tr, defenders_per_batch, rng) for _ in range(epochs)]
-    total = sum(len(p) for p in plan)
-    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, max(total, 1), eta_min=lr * 0.02)
+    # every epoch has the same number of batches, so the schedule's length is known without
+    # drawing every epoch's order first (each is drawn when its epoch starts, same stream)
+    per_epoch = sum(-(-len(g["label"]) // max(1, defenders_per_batch // n)) for n, g in tr.items())
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(
+        opt, max(per_epoch * epochs, 1), eta_min=lr * 0.02
+    )
     hist = []
     for ep in range(epochs):
         model.train()
         t0, losses = time.perf_counter(), []
-        for n, idx in plan[ep]:
+        for n, idx in chunks(tr, defenders_per_batch, rng):
             x, y = batch_tensors(tr[n], idx)
             if not bool((y >= 0).any()):
                 continue

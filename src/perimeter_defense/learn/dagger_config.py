@@ -22,6 +22,10 @@ EXPERT_SEES = ("all", "candidates")
 #: round keeps every state of its games in memory.
 MAX_TEAM_SIZE = 10_000
 MAX_GAMES = 100_000
+#: Most DAgger rounds and epochs per round: every round is a file and a network on disk, and
+#: a count past these is a typo, not a plan (a billion rounds would be named before any work).
+MAX_ROUNDS = 1_000
+MAX_EPOCHS = 10_000
 #: Largest record interval of one entry of ``sizes`` (steps).
 MAX_RECORD_EVERY = 1_000_000
 
@@ -85,6 +89,15 @@ class DaggerConfig:
     def __post_init__(self) -> None:
         for name in ("rounds", "seed"):
             _check_int(name, getattr(self, name), 0)
+        for name, top in (
+            ("rounds", MAX_ROUNDS),
+            ("epochs", MAX_EPOCHS),
+            ("epochs_later", MAX_EPOCHS),
+            ("epochs_last", MAX_EPOCHS),
+        ):
+            value = getattr(self, name)
+            if isinstance(value, int) and value > top:
+                raise PerimeterDefenseError(f"{name} must be at most {top}; got {value!r}")
         for name in (
             "record_every",
             "epochs",

@@ -107,6 +107,11 @@ class DatagenConfig:
                 raise PerimeterDefenseError(
                     f"{name} must be at least 1; got {getattr(self, name)!r}"
                 )
+        if self.team_size > MAX_TEAM_SIZE:
+            raise PerimeterDefenseError(
+                f"team_size must be at most {MAX_TEAM_SIZE} (the expert labels every state with"
+                f" a dense N x N matching); got {self.team_size!r}"
+            )
         if self.seed < 0 or self.round < 0:
             raise PerimeterDefenseError(
                 f"seed and round must be non-negative; got {self.seed}, {self.round}"
@@ -612,6 +617,8 @@ def check_complete(folder: str | os.PathLike, manifest: dict) -> None:
 
 #: Largest shard file read (the default 2000 states of N = 10 are about 5 MB).
 MAX_SHARD_BYTES = 1 << 30
+#: Largest team of a generated dataset: its payoff matrices take 48 N^2 bytes (1.2 GB at 5000).
+MAX_TEAM_SIZE = 5_000
 
 
 def _shard_path(folder: Path, file: str, part: str) -> Path:
