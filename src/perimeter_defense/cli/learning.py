@@ -274,8 +274,8 @@ def dagger_sizes(text: str) -> tuple[tuple[int, ...], ...]:
 
 
 def add_dagger(sub: argparse._SubParsersAction) -> None:
-    from perimeter_defense.learn.coordination_inputs import LENGTHS
-    from perimeter_defense.learn.dagger_config import EXPERT_SEES, DaggerConfig, format_sizes
+    from perimeter_defense.learn.coordination_inputs import EXPERT_SEES, LENGTHS
+    from perimeter_defense.learn.dagger_config import DaggerConfig, format_sizes
 
     d = DaggerConfig()
     p = sub.add_parser(

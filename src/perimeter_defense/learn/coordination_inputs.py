@@ -17,13 +17,15 @@ from perimeter_defense.errors import PerimeterDefenseError
 from perimeter_defense.learn.features import (
     LABELLED,
     NO_TARGET,
+    NOT_A_CANDIDATE,
     expert_slots,
     local_candidate_payoffs,
 )
 from perimeter_defense.policies.expert import expert_assignment
 from perimeter_defense.sim.game import Game
-from perimeter_defense.sim.geometry import dome_to_cartesian
+from perimeter_defense.sim.geometry import dome_to_cartesian, wrap_angle
 from perimeter_defense.sim.perception import Observation, observe, perceived
+from perimeter_defense.sim.solver import solve_pairs
 
 if TYPE_CHECKING:
     import torch
@@ -31,6 +33,9 @@ if TYPE_CHECKING:
 #: candidate channels: rel. azimuth, elevation, distance, payoff, local x, local y (each a
 #: length, see ``LENGTHS``), previous target flag, payoff-negative flag
 CAND_CHANNELS = 8
+#: Who labels the states: the full matching, each defender matched among its candidates, or
+#: the full matching with outside targets turned into the candidate heading the same way.
+EXPERT_SEES = ("all", "candidates", "heading")
 #: Units of the lengths a network sees: metres (scale-free at the default density) or over R.
 LENGTHS = ("metres", "radius")
 #: Largest length, in metres, fed to a ``lengths="metres"`` network (the far side of a
@@ -164,8 +169,15 @@ def expert_labels(game: Game, obs, sees: str = "all") -> np.ndarray:
     """``(B * N,)`` class of each defender: its expert slot, ``F`` (hold) when the expert gives
     it no target, ``-1`` (ignored) when dead or the target is not among its candidates.
 
-    ``sees="candidates"``: the expert matches each defender only with its own candidates, so
-    every label is a choice the defender can make."""
+    ``sees`` (one of ``EXPERT_SEES``):
+
+    - ``"all"``: the full matching (paper eq. 5); a target outside the candidates is ignored;
+    - ``"candidates"``: the expert matches each defender only with its own candidates, so
+      every label is a choice the defender can make;
+    - ``"heading"``: the full matching, and a defender whose target lies outside its candidates
+      is labelled with the candidate whose breaching point is nearest the target's: the
+      pursuit among its own that moves it the way the expert would, toward its part of the
+      perimeter. At large N most expert targets lie outside the ten nearest intruders."""
     p = game.negative_payoffs()
     mask = perceived(obs) if sees == "candidates" else None
     targets = np.full(p.shape[:2], -1, dtype=np.int64)
@@ -175,4 +187,28 @@ def expert_labels(game: Game, obs, sees: str = "all") -> np.ndarray:
     f = obs.candidates.shape[-1]
     out = np.where(status == LABELLED, label, -1).astype(np.int64)
     out = np.where(status == NO_TARGET, f, out)
+    if sees == "heading":
+        out = _nearest_heading(game, obs, targets, status, out)
     return out.reshape(-1)
+
+
+def _nearest_heading(
+    game: Game, obs: Observation, targets: np.ndarray, status: np.ndarray, out: np.ndarray
+) -> np.ndarray:
+    """``out`` with each defender whose expert target is not a candidate labelled with the
+    candidate whose breaching azimuth lies nearest that of the target."""
+    b, i = np.nonzero((status == NOT_A_CANDIDATE) & obs.candidate_mask.any(-1))
+    if b.size == 0:
+        return out
+    r, nu = game.radius, game.config.speed_ratio
+    me = game.defenders[b, i]
+    aim, _ = solve_pairs(me, game.intruders[b, targets[b, i]], r, nu, validate=False)
+    slots = np.maximum(obs.candidates[b, i], 0)
+    theirs, _ = solve_pairs(
+        me[:, None, :], game.intruders[b[:, None], slots], r, nu, validate=False
+    )
+    gap = np.abs(wrap_angle(theirs - aim[:, None]))
+    gap = np.where(obs.candidate_mask[b, i], gap, np.inf)
+    out = out.copy()
+    out[b, i] = np.argmin(gap, axis=-1)
+    return out

@@ -1,7 +1,8 @@
 """The DAgger recipe of the coordination policies ``gnn`` and ``mlp`` as one checked value.
 
-Importing this module does not import PyTorch, so the command line can read the defaults and
-bounds of every option from :class:`DaggerConfig` without paying for it.
+Importing this module (and :mod:`.coordination_inputs`) does not import PyTorch, so the
+command line can read the defaults and bounds of every option from :class:`DaggerConfig`
+without paying for it.
 """
 
 from __future__ import annotations
@@ -11,13 +12,12 @@ from dataclasses import dataclass, fields
 from typing import TYPE_CHECKING, Any
 
 from perimeter_defense.errors import PerimeterDefenseError
+from perimeter_defense.learn.coordination_inputs import EXPERT_SEES, LENGTHS
 from perimeter_defense.sim.rules import Rules
 
 if TYPE_CHECKING:
     from perimeter_defense.learn.coordination import CoordConfig
 
-#: Who labels the states: the full matching, or each defender matched among its candidates.
-EXPERT_SEES = ("all", "candidates")
 #: Largest team size and number of games per round one entry of ``sizes`` may ask for: a
 #: round keeps every state of its games in memory.
 MAX_TEAM_SIZE = 10_000
@@ -71,8 +71,8 @@ class DaggerConfig:
     seed: int = 0
     """Seed of the games, the initial weights and the batch order."""
     expert_sees: str = "all"
-    """Pairs the labelling expert may match: all (full information) or each defender's
-    candidates."""
+    """Who labels: all (the full matching), candidates (each defender matched among its own)
+    or heading (the full matching, outside targets as the candidate heading the same way)."""
     rollout_hold: bool = False
     """Let the network's hold logit win in its own rollouts."""
     round0_previous: bool = True
@@ -122,8 +122,6 @@ class DaggerConfig:
                 f"expert_sees must be one of {', '.join(EXPERT_SEES)}; got {self.expert_sees!r}"
             )
         check_sizes(self.sizes)
-        from perimeter_defense.learn.coordination_inputs import LENGTHS
-
         if self.lengths not in LENGTHS:
             raise PerimeterDefenseError(
                 f"lengths must be one of {', '.join(LENGTHS)}; got {self.lengths!r}"
