@@ -53,11 +53,11 @@ TINY_ARGS = [
 
 
 def files(folder: Path) -> dict[str, bytes]:
-    """Every output of a run folder but the text log (it holds wall-clock times)."""
+    """Every output of a run folder but the text log and the manifest (they hold times)."""
     return {
         p.name: p.read_bytes()
         for p in sorted(folder.iterdir())
-        if p.is_file() and p.name not in ("log.txt", ".dagger.lock")
+        if p.is_file() and p.name not in ("log.txt", "manifest.json", ".dagger.lock")
     }
 
 
@@ -203,6 +203,13 @@ def test_two_runs_give_identical_files(reference, tmp_path):
     assert reference["exported.pt"] == reference["model-round1.pt"]
     rows = json.loads(reference["log.json"])
     assert [row["round"] for row in rows] == [0, 1]
+    manifest = json.loads((tmp_path / "manifest.json").read_text())
+    assert manifest["recipe"] == TINY.to_json()
+    assert set(manifest["rounds"]) == {"0", "1"}
+    assert manifest["rounds"]["1"]["4"]["first_seed"] == dagger.game_seed(TINY, 1, 4)
+    assert manifest["rounds"]["0"]["3"]["states"] > 0
+    (run,) = manifest["invocations"]
+    assert set(run["cpu_seconds"]) == {"0", "1"} and run["torch"] == torch.__version__
 
 
 def test_the_global_torch_generator_is_left_alone(tmp_path):

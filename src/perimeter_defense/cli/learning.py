@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import shlex
 import sys
 
 from perimeter_defense.cli.options import (
@@ -475,6 +476,13 @@ def run_dagger(args: argparse.Namespace) -> int:
     config = dagger_config(args)  # checked before PyTorch is imported: refusals stay fast
     from perimeter_defense.learn.dagger import run_dagger as dagger
 
-    result = dagger(config, args.out, export=args.export, log=lambda line: print(line, flush=True))
+    command = shlex.join(["perimeter-defense", *sys.argv[1:]])
+    result = dagger(
+        config,
+        args.out,
+        export=args.export,
+        log=lambda line: print(line, flush=True),
+        command=command,
+    )
     print(f"{len(result['rounds'])} rounds; networks in {args.out}")
     return 0

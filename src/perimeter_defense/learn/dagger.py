@@ -67,6 +67,9 @@ RUN_FORMAT = "perimeter-defense/dagger-run-v1"
 CONFIG_FILE = "config.json"
 LOG_JSON = "log.json"
 LOG_TEXT = "log.txt"
+#: Provenance of the run: commands, commit, versions, seeds, states and CPU time. The one
+#: file (with log.txt) that differs between two runs of one recipe.
+MANIFEST_FILE = "manifest.json"
 LOCK_FILE = ".dagger.lock"
 #: Largest round of data read back; a round at the default sizes is a few megabytes.
 MAX_ROUND_BYTES = 1 << 30
@@ -85,7 +88,13 @@ def model_name(r: int) -> str:
 def run_files(config: DaggerConfig) -> list[str]:
     """Names of the files a run of ``config`` writes atomically into its folder."""
     rounds = range(config.rounds + 1)
-    return [CONFIG_FILE, LOG_JSON, *map(data_name, rounds), *map(model_name, rounds)]
+    names = [CONFIG_FILE, LOG_JSON, MANIFEST_FILE]
+    return [*names, *map(data_name, rounds), *map(model_name, rounds)]
+
+
+def game_seed(config: DaggerConfig, r: int, n: int) -> int:
+    """Seed of the first game of team size ``n`` in round ``r`` (game ``k`` plays seed + k)."""
+    return TRAIN_SEED_BASE + 10_000 * r + 100 * n + config.seed * 1_000_000
 
 
 # --------------------------------------------------------------------------- collection
@@ -420,6 +429,7 @@ def run_dagger(
     out: str | os.PathLike,
     export: str | os.PathLike | None = None,
     log: Callable[[str], None] | None = print,
+    command: str | None = None,
 ) -> dict:
     """Run (or finish) the DAgger rounds of ``config`` in the folder ``out``.
 
@@ -428,6 +438,7 @@ def run_dagger(
         out: run folder (see the module's docstring for what it holds).
         export: also write the last round's network to this file.
         log: where progress lines go besides ``log.txt`` (None: only there).
+        command: the command line that asked for the run, kept in ``manifest.json``.
 
     Returns:
         ``{"rounds": [...], "model": path of the last network}``; the rows are ``log.json``'s.
@@ -439,7 +450,7 @@ def run_dagger(
     network = config.network()  # checked before anything touches the disk
     out = Path(out)
     with run_folder_lock(out, LOCK_FILE):
-        return _run(config, network, out, Path(export) if export else None, log)
+        return _run(config, network, out, Path(export) if export else None, log, command)
 
 
 def _check_config_file(out: Path, config: DaggerConfig) -> dict:
@@ -510,6 +521,7 @@ def _run(
     out: Path,
     export: Path | None,
     echo: Callable[[str], None] | None,
+    command: str | None = None,
 ) -> dict:
     log = _TextLog(out / LOG_TEXT, echo)
     log.check()
@@ -524,7 +536,9 @@ def _run(
     rows: list[dict] = []
     model: CoordinationNetwork | None = None
     start = time.perf_counter()
+    manifest = _Manifest(out / MANIFEST_FILE, config, command)
     for r in range(config.rounds + 1):
+        cpu0 = time.process_time()
         path = out / data_name(r)
         t0 = time.perf_counter()
         new: dict[int, dict[str, np.ndarray]] | None = None
@@ -575,6 +589,7 @@ def _run(
             log(f"round {r}: trained in {time.perf_counter() - t0:.0f}s")
         rows.append(_round_row(meta))
         _write_durably(out / LOG_JSON, _json_bytes(rows))
+        manifest.round_done(r, {n: len(g["label"]) for n, g in new.items()}, cpu0)
     last = out / model_name(config.rounds)
     if export is not None:
         _write_durably(export, read_input_bytes(last, "checkpoint"))
@@ -583,11 +598,86 @@ def _run(
     return {"rounds": rows, "model": str(last)}
 
 
+class _Manifest:
+    """``manifest.json``: what made the run's files. Every invocation of the run is listed
+    with its command, the commit of the code and the CPU seconds it spent per round; the
+    rounds with their game seeds and state counts."""
+
+    def __init__(self, path: Path, config: DaggerConfig, command: str | None) -> None:
+        import platform
+        import sys
+
+        self.path = path
+        old: dict = {}
+        if path.is_file() and not path.is_symlink():
+            with contextlib.suppress(PerimeterDefenseError, ValueError):
+                loaded = json.loads(read_input_text(path, "run manifest"))
+                old = loaded if isinstance(loaded, dict) else {}
+        runs = old.get("invocations")
+        rounds = old.get("rounds")
+        self.runs: list[Any] = runs if isinstance(runs, list) else []
+        self.rounds: dict[str, Any] = rounds if isinstance(rounds, dict) else {}
+        self.data: dict[str, Any] = {
+            "format": "perimeter-defense/dagger-manifest-v1",
+            "recipe": config.to_json(),
+            "rounds": self.rounds,
+            "invocations": self.runs,
+        }
+        self.config = config
+        self.cpu: dict[str, float] = {}
+        self.invocation: dict[str, Any] = {
+            "command": command,
+            "commit": _commit(),
+            "python": platform.python_version(),
+            "torch": torch.__version__,
+            "numpy": np.__version__,
+            "platform": sys.platform,
+            "cpu_seconds": self.cpu,
+        }
+        self.runs.append(self.invocation)
+
+    def round_done(self, r: int, states: dict[int, int], cpu0: float) -> None:
+        self.cpu[str(r)] = round(time.process_time() - cpu0, 1)
+        self.rounds[str(r)] = {
+            str(n): {
+                "games": games,
+                "first_seed": game_seed(self.config, r, n),
+                "states": int(states.get(n, 0)),
+                "record_every": self.config.every(n),
+            }
+            for n, games, *_ in self.config.sizes
+        }
+        _write_durably(self.path, _json_bytes(self.data))
+
+
+def _commit() -> str | None:
+    """The git commit of the code, when it runs from a checkout (None otherwise)."""
+    import subprocess
+
+    here = Path(__file__).resolve().parent
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=10
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    if out.returncode != 0:
+        return None
+    dirty = subprocess.run(
+        ["git", "status", "--porcelain", "--untracked-files=no"],
+        cwd=here,
+        capture_output=True,
+        text=True,
+        timeout=10,
+    )
+    return out.stdout.strip() + ("+modified" if dirty.stdout.strip() else "")
+
+
 def _collect_round(config: DaggerConfig, out: Path, r: int) -> dict[int, dict[str, np.ndarray]]:
     """The states of round ``r``: the expert's games (r = 0) or the previous network's."""
     new = {}
     for n, games, *_ in config.sizes:
-        seed = TRAIN_SEED_BASE + 10_000 * r + 100 * n + config.seed * 1_000_000
+        seed = game_seed(config, r, n)
         if r == 0:
             policy: Policy = ExpertPolicy()
             replan = EXPERT_REPLAN_EVERY
