@@ -132,11 +132,6 @@ def flatten(arrays: dict[str, np.ndarray]) -> np.ndarray:
     return np.concatenate(parts, axis=-1, dtype=np.float32)
 
 
-def neighbour_indices(obs: Perceived) -> np.ndarray:
-    """``(B, N, N_D^f)`` int64 index of each communication neighbour, ``-1`` padded."""
-    return np.where(obs.neighbour_mask, obs.neighbours, -1).astype(np.int64)
-
-
 def intruder_entry_shapes(
     n_defenders_seen: int, n_actions: int, discrete: bool
 ) -> dict[str, tuple[int, ...]]:

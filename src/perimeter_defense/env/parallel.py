@@ -17,12 +17,13 @@ terminates when captured or when it reaches the dome. A live intruder missing fr
 Actions:
     ``action_type="discrete"`` (default): ``Discrete(N_A^f + 1)``. Action ``k < N_A^f`` chases
     the intruder in candidate slot ``k`` of the defender's perception (slots are numbered
-    clockwise, as in :func:`~perimeter_defense.perception.observe`); action ``N_A^f`` holds.
+    clockwise, as in :func:`~perimeter_defense.sim.perception.observe`); action ``N_A^f`` holds.
     An empty slot also holds; the observation's ``action_mask`` marks the slots that are not
     empty (hold is always allowed).
 
     ``action_type="continuous"``: ``Box(-pi, pi, (1,))``, a breaching angle ``theta``
-    relative to the defender's own azimuth (the convention of :mod:`perimeter_defense.geometry`).
+    relative to the defender's own azimuth (the convention of
+    :mod:`perimeter_defense.sim.geometry`).
     The defender moves by ``v_D dt`` along the great circle toward the base point at
     azimuth ``psi_D + theta``, fixed when the action is taken. Within a step the intruders
     move first (against the defenders' positions at the start of the step, as in the
@@ -48,7 +49,8 @@ Rewards: a team reward, the same for every agent: ``capture_reward`` per capture
 ``intrusion_penalty`` per intrusion during the step. A captured defender is terminated once
 and leaves ``agents``; when no intruder is left every agent terminates; at the horizon
 ``t_max`` the rest are truncated. One environment step is ``replan_every`` game steps, cut
-short by any capture or intrusion, exactly as :func:`~perimeter_defense.sim.game.play` replans.
+short by any capture or intrusion, exactly as
+:func:`~perimeter_defense.policies.rollout.play` replans.
 
 Infos hold numbers and fixed-shape arrays only: each agent's communication ``neighbours``
 (``(N_D^f,)`` int64 agent indices, ``-1`` padded; agent ``k`` is ``defender_k``), its current

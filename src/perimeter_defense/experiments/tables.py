@@ -15,7 +15,7 @@ import io
 import math
 import os
 from collections import defaultdict
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -423,8 +423,3 @@ def write_tables(
     atomic_write_text(md, tables_markdown(rows, reference))
     atomic_write_text(cs, tables_csv(rows, reference))
     return md, cs
-
-
-def filter_rows(rows: Iterable[dict[str, Any]], **equal: Any) -> list[dict[str, Any]]:
-    """Rows whose fields equal the given values."""
-    return [r for r in rows if all(r.get(k) == v for k, v in equal.items())]

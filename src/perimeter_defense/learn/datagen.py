@@ -1,7 +1,8 @@
 """Expert demonstrations for imitation learning (paper section 4.5; rules section 6).
 
 A *sample* is one game state; a *demonstration* is one labelled defender of it: its learning
-inputs (:mod:`perimeter_defense.features`) and the expert's choice written as a candidate slot.
+inputs (:mod:`perimeter_defense.learn.features`) and the expert's choice written as a candidate
+slot.
 
 A dataset is a folder of shards ``<part>-<index>.npz`` and a ``manifest.json`` holding the
 configuration of each part, its seed, counts and the sha256 of every shard. Shard ``i`` of a

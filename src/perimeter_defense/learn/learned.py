@@ -1,8 +1,11 @@
-"""Learned policies ``gnn`` and ``mlp`` (rules section 6), registered at import.
+"""The paper's learned policies ``gnn-paper`` and ``mlp-paper`` (paper section 4).
 
-Each defender's decision uses only its own perception and, for ``gnn``, what its neighbours
-pass along the communication graph over ``K`` hops. By default the checkpoints shipped in
-``perimeter_defense/pretrained/`` are loaded; ``checkpoint=`` names another one.
+The graph-filter network (and, for ``mlp-paper``, the same network without graph filters)
+trained by ``perimeter-defense train``. Each defender's decision uses only its own perception
+and, for the graph filter, what its neighbours pass along the communication graph over ``K``
+hops. The learned coordination policies ``gnn`` and ``mlp`` are in :mod:`.coordination`. By
+default the checkpoints shipped in ``perimeter_defense/pretrained/`` are loaded;
+``checkpoint=`` names another one.
 """
 
 from __future__ import annotations

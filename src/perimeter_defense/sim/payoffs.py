@@ -353,50 +353,6 @@ def _csr_argmin(defenders, intruders, game, owner, indptr, indices, radius, nu, 
         value[r] = best
 
 
-@numba.njit(cache=True)
-def _listed_pairs(defenders, intruders, game, d_index, a_index, radius, nu, azimuth, payoff):
-    # breaching azimuth and payoff of listed pairs, payoff exactly as _pair_payoff
-    for t in range(d_index.shape[0]):
-        g, d, a = game[t], d_index[t], a_index[t]
-        x, y = intruders[g, a, 0], intruders[g, a, 1]
-        rel = math.atan2(y, x) - defenders[g, d, 0]
-        rel = math.pi - ((math.pi - rel) % (2.0 * math.pi))
-        theta, p = solve_relative(math.cos(defenders[g, d, 1]), rel, math.hypot(x, y) / radius, nu)
-        az = defenders[g, d, 0] + theta
-        azimuth[t] = math.pi - ((math.pi - az) % (2.0 * math.pi))
-        payoff[t] = radius * p
-
-
-def listed_pairs(
-    defenders: np.ndarray,
-    intruders: np.ndarray,
-    game: np.ndarray,
-    d_index: np.ndarray,
-    a_index: np.ndarray,
-    radius: float,
-    speed_ratio: float = 1.0,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Breaching azimuth and payoff of the pairs ``(game[t], d_index[t], a_index[t])``.
-
-    Shapes:
-        defenders ``(B, N, 2)``, intruders ``(B, M, 2)``, index arrays ``(P,)`` -> two ``(P,)``.
-    """
-    size = np.asarray(d_index).shape[0]
-    azimuth, payoff = np.empty(size), np.empty(size)
-    _listed_pairs(
-        np.ascontiguousarray(defenders, dtype=float),
-        np.ascontiguousarray(intruders, dtype=float),
-        np.ascontiguousarray(game, dtype=np.int64),
-        np.ascontiguousarray(d_index, dtype=np.int64),
-        np.ascontiguousarray(a_index, dtype=np.int64),
-        float(radius),
-        float(speed_ratio),
-        azimuth,
-        payoff,
-    )
-    return azimuth, payoff
-
-
 def csr_argmin(
     defenders: np.ndarray,
     intruders: np.ndarray,
