@@ -160,3 +160,19 @@ def test_readme_python_example_runs_and_prints_what_the_readme_shows():
         with contextlib.redirect_stdout(out):
             exec(compile(code, "README.md", "exec"), {"__name__": "readme"})
         assert out.getvalue() == expected
+
+
+def test_modules_cited_in_the_code_exist():
+    """Dotted names in the package's own docstrings and comments (``perimeter_defense.x.y``)
+    name modules and attributes that exist."""
+    pattern = re.compile(r"(?<![/\w])perimeter_defense(?:\.[A-Za-z_]\w*)+")
+    files = ("yaml", "json", "py", "pt", "md")  # a file name, not a module
+    cited = set()
+    for path in sorted(PACKAGE.rglob("*.py")):
+        for name in pattern.findall(path.read_text(encoding="utf-8")):
+            if name.rsplit(".", 1)[-1] in files:
+                continue
+            cited.add((path.relative_to(PACKAGE).as_posix(), name.rstrip(".")))
+    assert cited, "no module cited: the pattern is wrong"
+    missing = sorted((page, name) for page, name in cited if not _resolves(name))
+    assert not missing, f"modules or names that do not exist: {missing}"

@@ -36,7 +36,7 @@ def _mode(quick: bool) -> str:
 
 def _expert_decision_ms(sizes: tuple[int, ...], repeats: int, seed: int = 0) -> dict[int, float]:
     """Median time (ms) of one expert decision of a whole team (payoffs plus matching), on
-    the states :func:`perimeter_defense.learned.decision_latency` times."""
+    the states :func:`perimeter_defense.learn.learned.decision_latency` times."""
     from perimeter_defense.policies.expert import ExpertPolicy
     from perimeter_defense.sim.game import Game
     from perimeter_defense.sim.scenarios import sample_scenario
