@@ -211,3 +211,38 @@ def test_a_symlinked_lock_is_refused_and_never_followed(tmp_path, kind):
         with lock:
             pass
     assert not target.exists()
+
+
+def test_json_nested_too_deeply_is_a_one_line_refusal(tmp_path):
+    from perimeter_defense.io import read_json
+
+    path = tmp_path / "deep.json"
+    path.write_text("[" * 100_000 + "]" * 100_000)
+    with pytest.raises(PerimeterDefenseError, match="nested too deeply"):
+        read_json(path, "run record")
+    path.write_text('{"a": ')
+    with pytest.raises(PerimeterDefenseError, match="is not valid JSON"):
+        read_json(path, "run record")
+
+
+@pytest.mark.parametrize("command", ["dagger", "train"])
+def test_a_deeply_nested_record_is_refused_by_the_cli(tmp_path, command):
+    """A dagger ``config.json`` or a dataset ``manifest.json`` nested 100,000 deep is one line
+    and exit 2, not a RecursionError."""
+    deep = "[" * 100_000 + "]" * 100_000
+    if command == "dagger":
+        (tmp_path / "run").mkdir()
+        (tmp_path / "run" / "config.json").write_text(deep)
+        argv = ["dagger", "--out", str(tmp_path / "run"), "--rounds", "0", "--sizes", "3:1"]
+    else:
+        (tmp_path / "data").mkdir()
+        (tmp_path / "data" / "manifest.json").write_text(deep)
+        argv = ["train", "--data", str(tmp_path / "data"), "--out", str(tmp_path / "run")]
+    out = subprocess.run(
+        [sys.executable, "-m", "perimeter_defense.cli", *argv],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert out.returncode == 2, out.stderr
+    assert out.stderr.count("\n") == 1 and "nested too deeply" in out.stderr, out.stderr

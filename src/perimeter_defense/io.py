@@ -19,6 +19,7 @@ import errno
 import fcntl
 import hashlib
 import io
+import json
 import math
 import os
 import stat
@@ -27,7 +28,7 @@ import zipfile
 import zlib
 from collections.abc import Iterable, Iterator
 from pathlib import Path
-from typing import IO
+from typing import IO, Any
 
 import numpy as np
 
@@ -336,6 +337,18 @@ def read_input_text(path: str | os.PathLike, what: str, limit: int = MAX_INPUT_B
         return read_input_bytes(path, what, limit).decode("utf-8")
     except UnicodeDecodeError:
         raise PerimeterDefenseError(f"{what} {str(path)!r} is not UTF-8 text") from None
+
+
+def read_json(path: str | os.PathLike, what: str, limit: int = MAX_INPUT_BYTES) -> Any:
+    """The JSON value of the file ``path``: bounded in size like :func:`read_input_text`,
+    and a one-line error for text that is not JSON or nests too deeply to parse."""
+    text = read_input_text(path, what, limit)
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise PerimeterDefenseError(f"{what} {str(path)!r} is not valid JSON: {exc.msg}") from None
+    except RecursionError:
+        raise PerimeterDefenseError(f"{what} {str(path)!r} is nested too deeply") from None
 
 
 # ----------------------------------------------------------------------------------------

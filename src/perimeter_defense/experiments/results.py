@@ -23,6 +23,7 @@ from perimeter_defense.io import (
     open_log,
     read_input_bytes,
     read_input_text,
+    read_json,
     shorten,
 )
 
@@ -228,10 +229,7 @@ def load_rows(path: str | os.PathLike) -> list[dict[str, Any]]:
     if not path.exists():
         raise PerimeterDefenseError(f"results file {str(path)!r} does not exist")
     if path.suffix.lower() == ".json":
-        try:
-            rows = json.loads(read_input_text(path, "results file"))
-        except json.JSONDecodeError as exc:
-            raise PerimeterDefenseError(f"{str(path)!r} is not valid JSON: {exc.msg}") from None
+        rows = read_json(path, "results file")
         if not isinstance(rows, list) or not all(isinstance(r, dict) for r in rows):
             raise PerimeterDefenseError(f"{str(path)!r} must hold a list of row objects")
         return rows

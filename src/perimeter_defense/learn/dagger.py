@@ -39,7 +39,7 @@ from perimeter_defense.io import (
     atomic_path,
     npz_arrays,
     read_input_bytes,
-    read_input_text,
+    read_json,
     remove_stale_temporaries,
     run_folder_lock,
 )
@@ -458,10 +458,7 @@ def _check_config_file(out: Path, config: DaggerConfig) -> dict:
     record = {"format": RUN_FORMAT, "dagger_config": config.to_json()}
     path = out / CONFIG_FILE
     if path.exists() or path.is_symlink():
-        try:
-            stored = json.loads(read_input_text(path, "run record"))
-        except json.JSONDecodeError:
-            stored = None
+        stored = read_json(path, "run record")
         if not isinstance(stored, dict) or stored.get("format") != RUN_FORMAT:
             raise PerimeterDefenseError(
                 f"{str(path)!r} is not a DAgger run record; use another --out folder"
@@ -611,7 +608,7 @@ class _Manifest:
         old: dict = {}
         if path.is_file() and not path.is_symlink():
             with contextlib.suppress(PerimeterDefenseError, ValueError):
-                loaded = json.loads(read_input_text(path, "run manifest"))
+                loaded = read_json(path, "run manifest")
                 old = loaded if isinstance(loaded, dict) else {}
         runs = old.get("invocations")
         rounds = old.get("rounds")

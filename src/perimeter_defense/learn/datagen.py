@@ -38,7 +38,7 @@ from perimeter_defense.io import (
     exclusive_lock,
     npz_arrays,
     read_input_bytes,
-    read_input_text,
+    read_json,
     remove_stale_temporaries,
     sha256_file,
     waiting_lock,
@@ -345,10 +345,7 @@ def read_manifest(folder: str | os.PathLike) -> dict:
     path = Path(folder) / MANIFEST
     if not path.exists():
         return {"format": FORMAT, "parts": {}}
-    try:
-        data = json.loads(read_input_text(path, "manifest"))
-    except json.JSONDecodeError as exc:
-        raise PerimeterDefenseError(f"cannot read {str(path)!r}: {exc}") from None
+    data = read_json(path, "manifest")
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise PerimeterDefenseError(f"{str(path)!r} is not a demonstration manifest ({FORMAT})")
     parts = data.get("parts")

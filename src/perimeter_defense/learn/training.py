@@ -236,11 +236,18 @@ def _dataset_perception(
     configs = [p["config"] for p in manifest["parts"].values()]
     keys = ("n_intruder_features", "n_defender_features", "communication_range")
     first = configs[0]
+    counts = ("n_intruder_features", "n_defender_features", "team_size")
     for c in configs:
         if any(not isinstance(c.get(k), int | float) for k in (*keys, "team_size")):
             raise PerimeterDefenseError(
                 f"a part of {str(folder)!r} lacks one of {(*keys, 'team_size')} in its config"
             )
+        for k in counts:  # counts are whole numbers (a bool is not a count either)
+            if isinstance(c[k], bool) or not isinstance(c[k], int) or c[k] < 0:
+                raise PerimeterDefenseError(
+                    f"a part of {str(folder)!r} has {k} = {c[k]!r} in its config; expected a"
+                    " non-negative integer"
+                )
     for c in configs[1:]:
         if any(c[k] != first[k] for k in keys):
             raise PerimeterDefenseError(
