@@ -19,9 +19,6 @@ from perimeter_defense import (  # noqa: E402
 )
 from perimeter_defense.env import PerimeterDefenseEnv, env, parallel_env, raw_env  # noqa: E402
 
-# the API test passes reset(options={"options": 1}), which the environment warns about
-pytestmark = pytest.mark.filterwarnings("ignore:reset ignores unknown option")
-
 SMALL = {"n_defenders": 3, "n_intruders": 4, "t_max": 1.5}
 FULL_VIEW = {"field_of_view": 2 * np.pi}
 
@@ -429,3 +426,32 @@ for name in ("parallel_env", "torchrl_env"):
     assert lines[0] == "batched ok"
     assert lines[1] == 'perimeter_defense.env.parallel_env needs gymnasium: pip install -e ".[env]"'
     assert lines[2].startswith("torchrl_env needs ") and '".[rl]"' in lines[2]
+
+
+@pytest.mark.parametrize(
+    "options, needle",
+    [({"bogus": 1}, "'bogus'"), ({"n_defenders": 5}, "constructor"), ([1], "must be a dict")],
+)
+def test_reset_refuses_unknown_options(options, needle):
+    e = parallel_env(**SMALL)
+    with pytest.raises(PerimeterDefenseError, match=needle):
+        e.reset(seed=0, options=options)
+    e.reset(seed=0, options={"options": 1})  # PettingZoo's own placeholder
+
+
+@pytest.mark.parametrize("seed", [-1, 1.5, "x", True])
+def test_bad_seeds_are_the_projects_error(seed):
+    from perimeter_defense.env import batched_env
+
+    with pytest.raises(PerimeterDefenseError, match="seed must be a non-negative integer"):
+        batched_env(num_envs=2, seed=seed)
+    env = batched_env(num_envs=2)
+    with pytest.raises(PerimeterDefenseError, match="seed must be a non-negative integer"):
+        env.seed(seed)
+
+
+def test_an_impossible_batch_is_refused_at_construction():
+    from perimeter_defense.env import batched_env
+
+    with pytest.raises(PerimeterDefenseError, match="exceeds the limit"):
+        batched_env(num_envs=10**6)

@@ -163,3 +163,21 @@ def test_video_recorder_writes_frames_of_the_chosen_game(tmp_path):
     assert frames.shape[-3] == 3 and frames.shape[-4] >= 4
     expected = env.base_env.engine.render(1)
     assert tuple(frames.shape[-2:]) == expected.shape[:2]
+
+
+@pytest.mark.parametrize("seed", [-1, 1.5, "x"])
+def test_torchrl_bad_seeds_are_the_projects_error(seed):
+    from perimeter_defense.errors import PerimeterDefenseError
+
+    with pytest.raises(PerimeterDefenseError, match="seed must be a non-negative integer"):
+        torchrl_env(num_envs=2, seed=seed, **SMALL)
+    env = torchrl_env(num_envs=2, **SMALL)
+    with pytest.raises(PerimeterDefenseError, match="seed must be a non-negative integer"):
+        env.set_seed(seed)
+
+
+def test_torchrl_refuses_an_impossible_batch_before_building_it():
+    from perimeter_defense.errors import PerimeterDefenseError
+
+    with pytest.raises(PerimeterDefenseError, match="exceeds the limit"):
+        torchrl_env(num_envs=10**6)

@@ -44,7 +44,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from perimeter_defense.env.batched import BatchedEnv
+from perimeter_defense.env.batched import BatchedEnv, check_seed
 from perimeter_defense.env.layout import entry_shapes
 
 GROUP = "defender"
@@ -144,6 +144,7 @@ class PerimeterDefenseTorchRLEnv(EnvBase):
 
     # -- EnvBase --------------------------------------------------------------------------
     def _set_seed(self, seed: int | None) -> None:
+        check_seed(seed)
         self.engine.seed(seed)
         self._action_rng = np.random.default_rng(seed)
 

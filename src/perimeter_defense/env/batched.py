@@ -41,6 +41,7 @@ from perimeter_defense.env.options import parse_options
 from perimeter_defense.errors import PerimeterDefenseError
 from perimeter_defense.policies.base import Policy
 from perimeter_defense.policies.expert import ExpertPolicy
+from perimeter_defense.sim.bounds import check_batch_size
 from perimeter_defense.sim.game import (
     ACTIVE,
     CAPTURED,
@@ -55,6 +56,14 @@ from perimeter_defense.sim.scenarios import Scenario, sample_scenario
 from perimeter_defense.sim.solver import solve_pairs
 
 _SEED_SPAN = 2**31 - 1
+
+
+def check_seed(seed: object) -> None:
+    """Raise unless ``seed`` is None or a non-negative integer (the environments' seeds)."""
+    if seed is None:
+        return
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise PerimeterDefenseError(f"seed must be a non-negative integer; got {seed!r}")
 
 
 class BatchedEnv:
@@ -81,7 +90,10 @@ class BatchedEnv:
             raise PerimeterDefenseError(f"num_envs must be a positive integer; got {num_envs!r}")
         if num_envs < 1:
             raise PerimeterDefenseError(f"num_envs must be a positive integer; got {num_envs!r}")
+        check_seed(seed)
         self.options = parse_options(self.name, **options)
+        # every game's state is allocated at reset: refuse an impossible batch at once
+        check_batch_size(int(num_envs), self.options.n_defenders, self.options.n_intruders)
         if self.options.render_mode == "human":
             raise PerimeterDefenseError("the batched environment renders rgb_array only")
         self.num_envs = int(num_envs)
@@ -134,6 +146,7 @@ class BatchedEnv:
 
     def seed(self, seed: int | None) -> None:
         """Reseed the draws of later resets."""
+        check_seed(seed)
         self._rng = np.random.default_rng(seed)
 
     def reset(self, seed: int | None = None, scenario: Scenario | None = None) -> Any:
@@ -142,8 +155,7 @@ class BatchedEnv:
         ``scenario``: start from these ``B`` games instead (its rule overrides apply).
         """
         if seed is not None:
-            if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-                raise PerimeterDefenseError(f"seed must be a non-negative integer; got {seed!r}")
+            check_seed(seed)
             self._rng = np.random.default_rng(int(seed))
         self.config = self.options.game_config
         if scenario is not None:

@@ -298,12 +298,21 @@ class PerimeterDefenseEnv(ParallelEnv):
                 game 0 of a batch drawn with that seed); it also seeds the draws of later
                 unseeded resets. Without any seed, scenarios come from fresh OS entropy.
             options: optional ``{"scenario": Scenario}`` to start from a given single-game
-                scenario instead of a sampled one; other keys are ignored with a warning.
+                scenario instead of a sampled one; any other key is refused (the game's
+                options are the constructor's, a reset cannot change them), but for the
+                placeholder ``{"options": ...}`` that PettingZoo's API tests pass.
         """
+        if options is not None and not isinstance(options, dict):
+            raise PerimeterDefenseError(f"reset options must be a dict; got {options!r}")
         options = dict(options or {})
         given = options.pop("scenario", None)
+        # the one exception: PettingZoo's own API tests pass {"options": 1} as a placeholder
+        options.pop("options", None)
         if options:
-            warnings.warn(f"reset ignores unknown option(s) {sorted(options)}", stacklevel=2)
+            raise PerimeterDefenseError(
+                f"reset takes only the option 'scenario'; got {', '.join(map(repr, options))}"
+                " (game options are given to the constructor)"
+            )
         if given is not None and not (isinstance(given, Scenario) and given.games == 1):
             raise PerimeterDefenseError("options['scenario'] must be a Scenario holding one game")
         self.engine.reset(seed=seed, scenario=given)
