@@ -24,6 +24,9 @@ def test_every_script_has_a_smoke_test():
         "ablations.py",
         "decision_rate_study.py",
         "docs_figures.py",
+        "duplicate_pursuit_study.py",
+        "paper_units_study.py",
+        "scale_study.py",
         "preset_study.py",
         "quadrotor_study.py",
     }
@@ -112,3 +115,70 @@ def test_decision_rate_study_pairs_schedules_on_the_same_games(monkeypatch, tmp_
     base = next(s for s in result["summary"] if s["schedule"] == "gnn r1")
     assert base["paired_difference"] == 0 and base["games"] == 2
     assert "vs gnn r1" in capsys.readouterr().out
+
+
+def test_duplicate_pursuit_study_measures_and_draws(monkeypatch, tmp_path):
+    out, fig = tmp_path / "dup.json", tmp_path / "dup.png"
+    _run(
+        monkeypatch,
+        "duplicate_pursuit_study.py",
+        "--sizes",
+        "4:1,6:1",
+        "--policies",
+        "expert=expert",
+        "greedy=greedy",
+        "--json",
+        str(out),
+        "--figure",
+        str(fig),
+    )
+    rows = json.loads(out.read_text())["rows"]
+    assert {(r["label"], r["team_size"]) for r in rows} == {
+        (p, n) for p in ("expert", "greedy") for n in (4, 6)
+    }
+    assert all(r["duplicate_fraction"] == 0 for r in rows if r["label"] == "expert")
+    with Image.open(fig) as image:
+        assert image.format == "PNG"
+
+
+def test_paper_units_study_pairs_both_units_on_the_same_games(monkeypatch, tmp_path, capsys):
+    out = tmp_path / "units.json"
+    _run(
+        monkeypatch,
+        "paper_units_study.py",
+        "--sizes",
+        "10:1",
+        "--presets",
+        "default",
+        "--out",
+        str(out),
+    )
+    rows = json.loads(out.read_text())["rows"]
+    by = {r["variant"]: r["captures"] for r in rows}
+    # at N = 10 (R = 1) the two units are the same inputs: the same games
+    assert by["gnn-paper (metres)"] == by["gnn-paper (over R)"]
+    assert "| default | 10 | 1 | gnn-paper (metres)" in capsys.readouterr().out
+
+
+def test_scale_study_runs_evaluate_per_variant_and_tabulates(monkeypatch, tmp_path, capsys):
+    out = tmp_path / "scale.json"
+    _run(
+        monkeypatch,
+        "scale_study.py",
+        "--sizes",
+        "4:2",
+        "--out",
+        str(tmp_path / "runs"),
+        "--variants",
+        "expert=expert",
+        "random=random",
+        "greedy=greedy",
+        "--reference",
+        "random",
+        "--json",
+        str(out),
+    )
+    rows = json.loads(out.read_text())["rows"]
+    assert [r["variant"] for r in rows] == ["expert", "random", "greedy"]
+    assert rows[0]["over_expert"] == 1 and rows[0]["gap_closed"] == 1
+    assert "| greedy | 4 | 2 |" in capsys.readouterr().out
