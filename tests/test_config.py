@@ -68,6 +68,7 @@ def test_the_command_line_overrides_the_config_file(capsys, tmp_path):
         ("intruder-strategy = 'sneaky'\n", "sneaky"),
         ("team-size = [1, 2]\n", "--team-size takes one value"),
         ("not toml at all [[\n", "not valid toml"),
+        ("team-size = 3\nteam_size = 4\n", "gives --team-size twice"),
     ],
 )
 def test_a_bad_config_file_is_one_line_and_exit_code_2(capsys, tmp_path, text, needle):

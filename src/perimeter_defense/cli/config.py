@@ -199,8 +199,14 @@ def config_defaults(parser: argparse.ArgumentParser, command: str, path: str) ->
         if opt.startswith("--")
     }
     out: dict[str, Any] = {}
+    seen: dict[str, Any] = {}
     for key, value in data.items():
         name = str(key).replace("_", "-")
+        if name in seen:  # team-size and team_size are one option: which one wins is a guess
+            raise PerimeterDefenseError(
+                f"{path!r} gives --{shorten(name)} twice, as {shown(seen[name])} and {shown(key)}"
+            )
+        seen[name] = key
         action = actions.get(name)
         if action is None or name in ("config", "help"):
             raise PerimeterDefenseError(
