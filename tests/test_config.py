@@ -250,3 +250,14 @@ def test_a_misspelled_config_key_gets_the_closest_option(tmp_path, capsys):
     path = tmp_path / "bad.toml"
     path.write_text("team-sise = 4\n")
     assert "did you mean --team-size?" in _refusal(capsys, ["simulate", "--config", str(path)])
+
+
+def test_a_training_record_with_a_non_boolean_switch_is_refused(capsys, tmp_path):
+    path = tmp_path / "config.json"
+    path.write_text(json.dumps({"train_config": {"payoff_feature": "yes"}}))
+    with pytest.raises(SystemExit) as exc:
+        main(
+            ["train", "--config", str(path), "--data", str(tmp_path), "--out", str(tmp_path / "r")]
+        )
+    err = capsys.readouterr().err.strip().splitlines()
+    assert exc.value.code == 2 and len(err) == 1 and "payoff_feature" in err[0], err

@@ -112,6 +112,22 @@ def test_an_unfinished_part_is_refused_unless_asked_for(tmp_path, capsys):
     assert result["train_samples"] == 6
 
 
+def test_a_part_missing_a_shard_is_incomplete_even_without_the_flag(tmp_path):
+    """A manifest edited to drop a shard and the ``complete`` flag is not trained on 2 of 3
+    shards in silence."""
+    import json
+
+    data = tmp_path / "data"
+    generate(DatagenConfig(samples=30, shard_size=10, team_size=4), data)
+    manifest = json.loads((data / "manifest.json").read_text())
+    part = manifest["parts"]["initial-n4"]
+    del part["complete"]
+    part["shards"].pop(sorted(part["shards"])[-1])
+    (data / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(PerimeterDefenseError, match="2 of 3 shards"):
+        train(data, tmp_path / "run", TrainConfig(epochs=1, batch_size=4))
+
+
 @pytest.mark.parametrize(
     "file", ["../outside.npz", "/dev/zero", "sub/initial-n4-00000.npz", "..", "", "manifest.json"]
 )

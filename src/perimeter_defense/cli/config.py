@@ -152,7 +152,12 @@ def _train_options(data: dict[str, Any]) -> dict[str, Any]:
         if fixed in recipe and recipe.pop(fixed) != getattr(defaults, fixed):
             raise PerimeterDefenseError(f"train_config {fixed} differs from the default")
     if "payoff_feature" in recipe:
-        recipe["positions_only"] = not recipe.pop("payoff_feature")
+        value = recipe.pop("payoff_feature")
+        if not isinstance(value, bool):
+            raise PerimeterDefenseError(
+                f"train_config payoff_feature must be true or false; got {shown(value)}"
+            )
+        recipe["positions_only"] = not value
     if "data" in data:
         recipe["data"] = data["data"]
     return recipe

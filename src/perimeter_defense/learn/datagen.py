@@ -594,8 +594,22 @@ def check_folder(folder: str | os.PathLike) -> Path:
 
 
 def incomplete_parts(manifest: dict) -> list[str]:
-    """Parts of a manifest whose generation has not finished (``"complete": false``)."""
-    return [name for name, part in manifest["parts"].items() if part.get("complete") is False]
+    """Parts of a manifest whose generation has not finished: ``"complete": false``, or fewer
+    (or more) shards listed than its ``samples`` and ``shard_size`` make."""
+    return [
+        name
+        for name, part in manifest["parts"].items()
+        if part.get("complete") is False
+        or _expected_shards(part) not in (None, len(part["shards"]))
+    ]
+
+
+def _expected_shards(part: dict) -> int | None:
+    config = part["config"]
+    samples, size = config.get("samples"), config.get("shard_size")
+    if not (isinstance(samples, int) and isinstance(size, int)) or size < 1:
+        return None
+    return -(-samples // size)
 
 
 def check_complete(folder: str | os.PathLike, manifest: dict) -> None:
@@ -603,10 +617,8 @@ def check_complete(folder: str | os.PathLike, manifest: dict) -> None:
     todo = incomplete_parts(manifest)
     if todo:
         part = manifest["parts"][todo[0]]
-        config = part["config"]
-        want = "?"
-        if isinstance(config.get("samples"), int) and isinstance(config.get("shard_size"), int):
-            want = str(-(-config["samples"] // max(config["shard_size"], 1)))
+        expected = _expected_shards(part)
+        want = "?" if expected is None else str(expected)
         raise PerimeterDefenseError(
             f"part {todo[0]!r} of {str(folder)!r} is incomplete ({len(part['shards'])} of {want}"
             " shards); rerun its generate command to finish it, or pass --allow-incomplete"
