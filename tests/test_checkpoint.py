@@ -57,3 +57,24 @@ def test_only_regular_files_of_bounded_size_are_read(tmp_path):
         load_checkpoint(fifo)
     with pytest.raises(PerimeterDefenseError, match="does not exist"):
         load_checkpoint(tmp_path / "missing.pt")
+
+
+def test_a_pickle_bomb_of_empty_lists_is_refused_before_unpickling(tmp_path):
+    """A small checkpoint whose data.pkl is megabytes of EMPTY_LIST opcodes (each a Python
+    list once unpickled) is refused from its declared size, before torch reads it."""
+    import resource
+    import time
+    import zipfile
+
+    path = tmp_path / "bomb.pt"
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as archive:
+        archive.writestr("archive/data.pkl", b"\x80\x02" + b"]" * (32 << 20) + b".")
+        archive.writestr("archive/version", "3\n")
+    assert path.stat().st_size < 100_000
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    start = time.perf_counter()
+    with pytest.raises(PerimeterDefenseError, match="pickle"):
+        load_checkpoint(path)
+    assert time.perf_counter() - start < 5
+    grown_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before
+    assert grown_kb < 200_000

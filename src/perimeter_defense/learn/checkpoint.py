@@ -26,6 +26,11 @@ CHECKPOINT_FORMAT = "perimeter-defense-checkpoint/1"
 MAX_CHECKPOINT_BYTES = 64 << 20
 #: Most bytes the members of a checkpoint may hold once decompressed, all together.
 MAX_CHECKPOINT_MEMBER_BYTES = 256 << 20
+#: Largest pickle of a checkpoint (its ``data.pkl``: the dictionary around the tensors, whose
+#: data are members of their own; the shipped ones are 2-8 kB). Its size bounds the objects
+#: unpickling can build (an opcode is a byte or more): a few megabytes at most, where 32 MiB of
+#: empty-list opcodes would build 2.9 GB of lists before any check could look at them.
+MAX_CHECKPOINT_PICKLE_BYTES = 1 << 20
 
 
 def save_checkpoint(path: Path, payload: dict) -> None:
@@ -42,7 +47,14 @@ def read_checkpoint_file(path: Path, expected_format: str) -> dict:
     raw = read_input_bytes(path, "checkpoint", MAX_CHECKPOINT_BYTES)
     # torch.save writes a zip archive; anything else (the legacy format declares its storage
     # sizes in a pickle, beyond any check) is refused
-    check_archive(raw, "checkpoint", path, MAX_CHECKPOINT_MEMBER_BYTES)
+    members = check_archive(raw, "checkpoint", path, MAX_CHECKPOINT_MEMBER_BYTES)
+    for info in members:
+        if info.filename.endswith(".pkl") and info.file_size > MAX_CHECKPOINT_PICKLE_BYTES:
+            raise PerimeterDefenseError(
+                f"checkpoint {str(path)!r}: its pickle {info.filename!r} declares"
+                f" {info.file_size:,} bytes, over the {MAX_CHECKPOINT_PICKLE_BYTES:,} a"
+                " checkpoint's dictionary may take"
+            )
     try:
         data = torch.load(io.BytesIO(raw), map_location="cpu", weights_only=True)
     except Exception as exc:  # torch raises many types for a damaged file
