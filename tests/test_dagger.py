@@ -309,6 +309,23 @@ def test_an_empty_round_file_is_collected_again_never_trained_on(reference, tmp_
     assert files(tmp_path) == reference
 
 
+def test_a_round_with_an_extra_member_is_collected_again_unread(reference, tmp_path, good_round):
+    """An extra member (600 MiB of zeros, say) is refused from the archive's listing: the round
+    is collected again without decompressing it."""
+    import io
+    import zipfile
+
+    from perimeter_defense.learn.dagger import read_round
+
+    buffer = io.BytesIO(round_bytes(good_round))
+    with zipfile.ZipFile(buffer, "a", compression=zipfile.ZIP_DEFLATED) as archive:
+        archive.writestr("zeros.npy", b"\0" * (8 << 20))
+    path = tmp_path / "x.npz"
+    path.write_bytes(buffer.getvalue())
+    with pytest.raises(PerimeterDefenseError, match="'zeros.npy', which is not one of"):
+        read_round(path, TINY)
+
+
 def test_a_network_trained_on_other_data_is_trained_again(reference, tmp_path, good_round):
     """A round's network is kept only when it was trained on the data now on disk."""
     run_dagger(TINY, tmp_path, export=tmp_path / "exported.pt", log=None)

@@ -214,3 +214,35 @@ def test_an_exported_gnn_paper_network_plays_as_gnn_paper_only(dataset, tmp_path
     assert run(capsys, "simulate", "--policy", "gnn-paper", *game)[0] == 0
     code, err = run(capsys, "simulate", "--policy", "gnn", *game)
     assert code == 2 and "the policy gnn-paper takes it" in err
+
+
+def test_a_shard_with_an_extra_member_is_refused_before_decompressing(tmp_path):
+    import io
+    import json
+    import zipfile
+
+    data = tmp_path / "data"
+    generate(DatagenConfig(samples=10, shard_size=10, team_size=4), data)
+    manifest = json.loads((data / "manifest.json").read_text())
+    (entry,) = manifest["parts"]["initial-n4"]["shards"].values()
+    shard = data / entry["file"]
+    buffer = io.BytesIO(shard.read_bytes())
+    with zipfile.ZipFile(buffer, "a", compression=zipfile.ZIP_DEFLATED) as archive:
+        archive.writestr("zeros.npy", b"\0" * (8 << 20))
+    shard.write_bytes(buffer.getvalue())
+    with pytest.raises(PerimeterDefenseError, match="not one of its arrays"):
+        load_split(data, "train", verify=False)
+
+
+def test_a_shard_listed_twice_is_refused(tmp_path):
+    import json
+
+    data = tmp_path / "data"
+    generate(DatagenConfig(samples=10, shard_size=10, team_size=4), data)
+    manifest = json.loads((data / "manifest.json").read_text())
+    shards = manifest["parts"]["initial-n4"]["shards"]
+    (entry,) = shards.values()
+    shards["again"] = dict(entry)
+    (data / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(PerimeterDefenseError, match="twice"):
+        load_split(data, "train", allow_incomplete=True)

@@ -412,12 +412,26 @@ def read_npz(
 
 
 def npz_arrays(
-    data: bytes, what: str, path: str | os.PathLike, decompressed_limit: int = MAX_ARCHIVE_BYTES
+    data: bytes,
+    what: str,
+    path: str | os.PathLike,
+    decompressed_limit: int = MAX_ARCHIVE_BYTES,
+    expected: Iterable[str] | None = None,
 ) -> dict[str, np.ndarray]:
     """The arrays of the ``.npz`` bytes ``data`` read from ``path``, checked as
-    :func:`read_npz` checks them (for a caller that also needs the bytes, to hash them)."""
+    :func:`read_npz` checks them (for a caller that also needs the bytes, to hash them).
+
+    ``expected``: the only array names the file may hold; any other member is refused from
+    the archive's listing, before anything is decompressed."""
     where = f"{what} {str(path)!r}"
     members = check_archive(data, what, path, decompressed_limit)
+    if expected is not None:
+        allowed = {f"{name}.npy" for name in expected}
+        extra = sorted(info.filename for info in members if info.filename not in allowed)
+        if extra:
+            raise PerimeterDefenseError(
+                f"{where} holds {shorten(extra[0])!r}, which is not one of its arrays"
+            )
     arrays: dict[str, np.ndarray] = {}
     try:
         with zipfile.ZipFile(io.BytesIO(data)) as archive:

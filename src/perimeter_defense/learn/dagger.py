@@ -180,7 +180,8 @@ def read_round(path: Path, config: DaggerConfig) -> tuple[dict[int, dict[str, np
         PerimeterDefenseError: the file is missing, damaged or not what ``config`` records.
     """
     raw = read_input_bytes(path, "round data", MAX_ROUND_BYTES)
-    arrays = npz_arrays(raw, "round data", path, MAX_ROUND_BYTES)
+    names = [f"n{pair[0]}_{k}" for pair in config.sizes for k in FIELDS]
+    arrays = npz_arrays(raw, "round data", path, MAX_ROUND_BYTES, expected=names)
     return check_round(arrays, config, path), hashlib.sha256(raw).hexdigest()
 
 

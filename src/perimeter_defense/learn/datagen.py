@@ -625,8 +625,9 @@ def check_complete(folder: str | os.PathLike, manifest: dict) -> None:
         )
 
 
-#: Largest shard file read (the default 2000 states of N = 10 are about 5 MB).
-MAX_SHARD_BYTES = 1 << 30
+#: Largest shard file read, and most bytes its arrays may take decompressed (the default 2000
+#: states of N = 10 are about 5 MB): the archive limit of every ``.npz`` the package reads.
+MAX_SHARD_BYTES = 256 << 20
 #: Largest team of a generated dataset: its payoff matrices take 48 N^2 bytes (1.2 GB at 5000).
 MAX_TEAM_SIZE = 5_000
 
@@ -667,15 +668,21 @@ def load_split(
         check_complete(folder, manifest)
     code = SPLITS.index(split)
     out = []
+    seen: set[str] = set()
     for name, part in manifest["parts"].items():
         for entry in part["shards"].values():
+            if entry["file"] in seen:  # one shard under two entries would count twice
+                raise PerimeterDefenseError(
+                    f"the manifest of {str(folder)!r} lists the shard {entry['file']!r} twice"
+                )
+            seen.add(entry["file"])
             path = _shard_path(folder, entry["file"], name)
             if not path.exists():
                 raise PerimeterDefenseError(f"shard {str(path)!r} of part {name!r} is missing")
             raw = read_input_bytes(path, "shard", MAX_SHARD_BYTES)
             if verify and hashlib.sha256(raw).hexdigest() != entry["sha256"]:
                 raise PerimeterDefenseError(f"shard {str(path)!r} does not match its checksum")
-            arrays = npz_arrays(raw, "shard", path, MAX_SHARD_BYTES)
+            arrays = npz_arrays(raw, "shard", path, MAX_SHARD_BYTES, expected=_SHARD_ARRAYS)
             check_shard(arrays, part["config"], f"shard {str(path)!r} of part {name!r}")
             keep = arrays["split"] == code
             out.append(
