@@ -151,3 +151,27 @@ def test_cli_trajectory_of_all_games_and_bad_suffix(capsys, tmp_path):
     assert main(["simulate", "--trajectory", str(tmp_path / "t.txt")]) == 2
     assert "--trajectory expects a .npz or .csv" in capsys.readouterr().err
     assert not (tmp_path / "t.txt").exists()
+
+
+def test_a_small_replay_naming_a_million_agents_is_refused(recorded, tmp_path):
+    """Zeros compress a thousandfold: a replay of 30,000 defenders per game fits in a few
+    kilobytes, and is refused from its shapes, as simulate refuses such a game."""
+    _, _, t = recorded
+    path = tmp_path / "t.npz"
+    t.save(path)
+    with np.load(path) as raw:
+        arrays = dict(raw)
+    g = arrays["time"].shape[0]
+    for key, value in list(arrays.items()):  # one instant of each game
+        if value.ndim >= 2 and value.shape[:2] == arrays["time"].shape:
+            arrays[key] = value[:, :1]
+    arrays["length"] = np.ones(g, dtype=arrays["length"].dtype)
+    big = 30_000
+    for key in ("defenders", "defender_alive", "targets", "defender_breaching", "defenders_xyz"):
+        if key in arrays:
+            shape = arrays[key].shape
+            arrays[key] = np.zeros((shape[0], 1, big, *shape[3:]), arrays[key].dtype)
+    bomb = tmp_path / "bomb.npz"
+    np.savez_compressed(bomb, **arrays)
+    with pytest.raises(PerimeterDefenseError, match="30,000 defenders per game"):
+        load_trajectory(bomb)

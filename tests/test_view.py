@@ -197,3 +197,10 @@ def test_a_video_ffmpeg_fails_to_finish_never_replaces_the_old_one(game, tmp_pat
     assert info.value.filename == str(path)
     assert path.read_bytes() == b"the good video"
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".out")] == []
+
+
+def test_a_gif_too_large_to_hold_is_refused_before_any_frame(tmp_path):
+    with pytest.raises(PerimeterDefenseError, match="million pixels.*mp4"):
+        plotting.check_animation_path(tmp_path / "a.gif", (1920, 1080))
+    plotting.check_animation_path(tmp_path / "a.gif", (1920, 1080), max_frames=50)
+    plotting.check_animation_path(tmp_path / "a.gif")  # the default size fits

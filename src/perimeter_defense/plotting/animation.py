@@ -22,6 +22,10 @@ MAX_FRAMES = 200
 
 #: Default frame size in pixels (width, height).
 DEFAULT_SIZE = (840, 600)
+#: Most pixels a GIF's frames may hold together (frames x width x height): a GIF encoder keeps
+#: every frame until the file is written, so this bounds its memory (200 frames of 1280 x 720,
+#: a few hundred megabytes). MP4 streams its frames through ffmpeg and has no such bound.
+MAX_GIF_PIXELS = 200 * 1280 * 720
 
 #: Animation formats by suffix.
 ANIMATION_FORMATS = (".gif", ".mp4")
@@ -34,9 +38,11 @@ def _frame_indices(length: int, max_frames: int) -> np.ndarray:
     return np.unique(np.round(np.linspace(0, length - 1, max_frames)).astype(int))
 
 
-def check_animation_path(path: str | os.PathLike, size: tuple[int, int] = DEFAULT_SIZE) -> None:
-    """Refuse an animation that cannot be written (suffix, size, the ``video`` extra for MP4)
-    before any game is played."""
+def check_animation_path(
+    path: str | os.PathLike, size: tuple[int, int] = DEFAULT_SIZE, max_frames: int = MAX_FRAMES
+) -> None:
+    """Refuse an animation that cannot be written (suffix, size, a GIF over
+    :data:`MAX_GIF_PIXELS`, the ``video`` extra for MP4) before any game is played."""
     suffix = Path(path).suffix.lower()
     if suffix not in ANIMATION_FORMATS:
         raise PerimeterDefenseError(
@@ -46,6 +52,13 @@ def check_animation_path(path: str | os.PathLike, size: tuple[int, int] = DEFAUL
     if not (64 <= width <= 7680 and 64 <= height <= 4320):
         raise PerimeterDefenseError(
             f"--size {width}x{height} is out of range: each side from 64 to 7680x4320 pixels"
+        )
+    if suffix == ".gif" and max_frames * width * height > MAX_GIF_PIXELS:
+        raise PerimeterDefenseError(
+            f"a GIF of {max_frames} frames of {width}x{height} holds"
+            f" {max_frames * width * height / 1e6:.0f} million pixels, over the"
+            f" {MAX_GIF_PIXELS / 1e6:.0f} million a GIF may hold in memory; use a smaller --size"
+            " or an .mp4 file"
         )
     if suffix == ".mp4":
         try:
@@ -94,7 +107,7 @@ def save_animation(
         raise PerimeterDefenseError("cannot animate an empty history; record the game first")
     if fps < 1 or max_frames < 1:
         raise PerimeterDefenseError(f"fps and max_frames must be >= 1; got {fps}, {max_frames}")
-    check_animation_path(path, size)
+    check_animation_path(path, size, max_frames)
     _check_snapshot(history[0], radius)
     mp4 = Path(path).suffix.lower() == ".mp4"
     width, height = (size[0] // 2 * 2, size[1] // 2 * 2) if mp4 else size
@@ -156,12 +169,13 @@ def _fit(rgb: np.ndarray, width: int, height: int) -> np.ndarray:
 def _write_gif(path: Path, frames: Iterator[np.ndarray], fps: int) -> None:
     from PIL import Image
 
-    images = [Image.fromarray(frame) for frame in frames]
-    images[0].save(
+    # frames are handed to the encoder one at a time: no list of RGB frames beside its own
+    first = Image.fromarray(next(frames))
+    first.save(
         path,
         format="GIF",
         save_all=True,
-        append_images=images[1:],
+        append_images=(Image.fromarray(frame) for frame in frames),
         duration=int(1000 / fps),
         loop=0,
     )

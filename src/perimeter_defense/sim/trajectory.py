@@ -45,6 +45,7 @@ import numpy as np
 
 from perimeter_defense.errors import PerimeterDefenseError
 from perimeter_defense.io import atomic_path, read_npz, shorten
+from perimeter_defense.sim.bounds import MAX_AGENTS
 from perimeter_defense.sim.game import CAPTURED, INTRUDED, Game, GameResult, Snapshot
 from perimeter_defense.sim.geometry import dome_to_cartesian
 
@@ -285,6 +286,12 @@ def _check_arrays(arrays: dict[str, np.ndarray], where: str) -> dict[str, np.nda
     g, t = time.shape
     n = arrays["defenders"].shape[2] if arrays["defenders"].ndim == 4 else -1
     m = arrays["intruders"].shape[2] if arrays["intruders"].ndim == 4 else -1
+    for side, count in (("defenders", n), ("intruders", m)):
+        if count > MAX_AGENTS:  # zeros compress well: a small file can name a million agents
+            raise PerimeterDefenseError(
+                f"{where} holds {count:,} {side} per game, over the limit of {MAX_AGENTS:,}"
+                " that a game may have"
+            )
     shapes = {
         "length": (g,),
         "games": (g,),
