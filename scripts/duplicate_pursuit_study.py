@@ -1,5 +1,6 @@
 """Duplicate pursuit by policy and team size: the share of pursued intruders that two or more
-defenders chase at the same decision, over whole paired games, with the fraction caught.
+defenders chase at the same decision, over whole paired games, with the share of decisions that
+leave a live target for another (switches) and the fraction caught.
 
 Each policy is ``LABEL=POLICY`` or ``LABEL=POLICY:CHECKPOINT``; sizes are ``N:GAMES``.
 
@@ -64,7 +65,10 @@ def main() -> None:
             row = duplicate_pursuit(policy, n, games, args.seed, checkpoint=checkpoint)
             rows.append({"label": label, **row})
             caught = sum(row["fraction_caught_per_game"]) / games
-            print(f"N={n} {label}: duplicate {row['duplicate_fraction']:.3f}, caught {caught:.3f}")
+            print(
+                f"N={n} {label}: duplicate {row['duplicate_fraction']:.3f},"
+                f" switches {row['switch_fraction']:.3f}, caught {caught:.3f}"
+            )
             if args.json is not None:
                 record = {"command": " ".join(["python", *sys.argv]), "rows": rows}
                 args.json.write_text(json.dumps(record, indent=1) + "\n")

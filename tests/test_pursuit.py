@@ -20,3 +20,16 @@ def test_the_expert_never_sends_two_defenders_after_one_intruder():
 
 def test_greedy_sends_many():
     assert duplicate_pursuit("greedy", 20, 1, seed=5)["duplicate_fraction"] > 0.3
+
+
+def test_switches_count_leaving_a_live_target():
+    from perimeter_defense.experiments.pursuit import PursuitTally
+    from perimeter_defense.sim.game import Game
+    from perimeter_defense.sim.scenarios import sample_scenario
+
+    game = Game(sample_scenario(3, seed=0))
+    tally = PursuitTally()
+    tally(game, np.array([[0, 1, -1]]))
+    tally(game, np.array([[1, 1, 2]]))  # defender 0 leaves intruder 0, which is alive
+    assert tally.switches == 1 and tally.defenders == 5
+    assert duplicate_pursuit("random", 10, 1, seed=5)["switch_fraction"] == 0.0

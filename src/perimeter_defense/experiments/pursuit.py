@@ -35,19 +35,33 @@ class PursuitTally:
     defenders: int = 0
     intruders: int = 0
     duplicated: int = 0
+    switches: int = 0
+    """Decisions where a defender left a target that is still alive for another one."""
+    _previous: np.ndarray | None = None
 
     def __call__(self, game: Game, targets: np.ndarray) -> None:
         m = game.intruders.shape[1]
+        live = game.defender_alive & ~game.done[:, None]
         for k in np.flatnonzero(~game.done):
-            d, i, dup = pursuit_counts(np.where(game.defender_alive[k], targets[k], -1), m)
+            d, i, dup = pursuit_counts(np.where(live[k], targets[k], -1), m)
             self.defenders += d
             self.intruders += i
             self.duplicated += dup
+        if self._previous is not None and self._previous.shape == targets.shape:
+            prev = self._previous
+            still = (prev >= 0) & np.take_along_axis(game.intruder_alive, np.maximum(prev, 0), 1)
+            self.switches += int((live & still & (targets >= 0) & (targets != prev)).sum())
+        self._previous = targets.copy()
 
     @property
     def duplicate_fraction(self) -> float:
         """Of the intruders pursued at a decision, the fraction pursued by two or more."""
         return self.duplicated / max(self.intruders, 1)
+
+    @property
+    def switch_fraction(self) -> float:
+        """Of the pursuing defenders' decisions, the fraction that leave a live target."""
+        return self.switches / max(self.defenders, 1)
 
 
 def duplicate_pursuit(
@@ -79,8 +93,10 @@ def duplicate_pursuit(
         )
         fractions.append(tally.duplicate_fraction)
         caught.append(float(result.captures[0]) / n)
+        total.defenders += tally.defenders
         total.intruders += tally.intruders
         total.duplicated += tally.duplicated
+        total.switches += tally.switches
     return {
         "policy": policy,
         "team_size": n,
@@ -88,5 +104,6 @@ def duplicate_pursuit(
         "seed": seed,
         "duplicate_fraction": total.duplicate_fraction,
         "duplicate_fraction_per_game": fractions,
+        "switch_fraction": total.switch_fraction,
         "fraction_caught_per_game": caught,
     }
