@@ -83,3 +83,14 @@ def test_masked_expert_by_components_matches_the_whole_assignment(rng):
         chosen = targets >= 0
         assert allowed[np.flatnonzero(chosen), targets[chosen]].all()
         assert len(set(targets[chosen].tolist())) == int(chosen.sum())
+
+
+def test_the_expert_keeps_current_targets_within_the_bonus():
+    payoffs = np.array([[-1.0, -1.1], [-1.1, -1.0]])  # swapping gains 0.2 in the sum
+    current = np.array([0, 1])
+    assert expert_assignment(payoffs).tolist() == [1, 0]
+    assert expert_assignment(payoffs, incumbent=current, keep_bonus=0.3).tolist() == [0, 1]
+    assert expert_assignment(payoffs, incumbent=current, keep_bonus=0.05).tolist() == [1, 0]
+    # the count of pairs still comes first: a kept pair never costs a capture
+    two = np.array([[-10.0, -1.0], [-1.0, 5.0]])
+    assert expert_assignment(two, incumbent=np.array([0, -1]), keep_bonus=50.0).tolist() == [1, 0]

@@ -395,6 +395,13 @@ def add_dagger(sub: argparse._SubParsersAction) -> None:
         help="the network's own games may hold (default: off)",
     )
     p.add_argument(
+        "--keep-bonus",
+        type=finite_float,
+        default=d.keep_bonus,
+        help="seconds of payoff by which the labelling expert prefers each defender's current"
+        f" target, so labels keep a pursuit (default: {d.keep_bonus})",
+    )
+    p.add_argument(
         "--rollout-replan-every",
         type=positive_int,
         default=d.rollout_replan_every,
@@ -466,6 +473,7 @@ def dagger_config(args: argparse.Namespace):
         rollout_hold=args.rollout_hold,
         round0_previous=args.round0_previous,
         lengths=args.lengths,
+        keep_bonus=args.keep_bonus,
         rollout_replan_every=args.rollout_replan_every,
         rules=build_rules(args),
     )

@@ -165,7 +165,13 @@ def coord_inputs(
     )
 
 
-def expert_labels(game: Game, obs, sees: str = "all") -> np.ndarray:
+def expert_labels(
+    game: Game,
+    obs,
+    sees: str = "all",
+    incumbent: np.ndarray | None = None,
+    keep_bonus: float = 0.0,
+) -> np.ndarray:
     """``(B * N,)`` class of each defender: its expert slot, ``F`` (hold) when the expert gives
     it no target, ``-1`` (ignored) when dead or the target is not among its candidates.
 
@@ -177,12 +183,22 @@ def expert_labels(game: Game, obs, sees: str = "all") -> np.ndarray:
     - ``"heading"``: the full matching, and a defender whose target lies outside its candidates
       is labelled with the candidate whose breaching point is nearest the target's: the
       pursuit among its own that moves it the way the expert would, toward its part of the
-      perimeter. At large N most expert targets lie outside the ten nearest intruders."""
+      perimeter. At large N most expert targets lie outside the ten nearest intruders.
+
+    ``incumbent`` ``(B, N)`` and ``keep_bonus`` (seconds): the expert keeps each defender's
+    current target unless another matching with as many pairs is better by more than that
+    (:func:`~perimeter_defense.policies.expert.expert_assignment`), so the labels of one game
+    do not switch between near-equal matchings from one state to the next."""
     p = game.negative_payoffs()
     mask = perceived(obs) if sees == "candidates" else None
     targets = np.full(p.shape[:2], -1, dtype=np.int64)
     for k in range(game.batch):
-        targets[k] = expert_assignment(p[k], None if mask is None else mask[k])
+        targets[k] = expert_assignment(
+            p[k],
+            None if mask is None else mask[k],
+            None if incumbent is None else incumbent[k],
+            keep_bonus,
+        )
     label, status = expert_slots(obs, targets, game.defender_alive)
     f = obs.candidates.shape[-1]
     out = np.where(status == LABELLED, label, -1).astype(np.int64)

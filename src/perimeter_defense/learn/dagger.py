@@ -110,6 +110,7 @@ def collect(
     label_sees: str = "all",
     rules: Rules | None = None,
     lengths: str = "metres",
+    keep_bonus: float = 0.0,
 ) -> dict[str, np.ndarray]:
     """States of ``games`` N-vs-N games played by ``policy`` under ``rules``, one kept every
     ``record_every`` steps, each labelled by the expert (``rules``: default ``Rules()``).
@@ -134,7 +135,7 @@ def collect(
     while not game.done.all():
         if step % record_every == 0:
             inputs, obs = coord_inputs(game, prev if use_previous else None, lengths=lengths)
-            label = expert_labels(game, obs, label_sees).reshape(games, n)
+            label = expert_labels(game, obs, label_sees, prev, keep_bonus).reshape(games, n)
             live = ~game.done
             f = obs.candidates.shape[-1]
             shp = (games, n)
@@ -696,5 +697,6 @@ def _collect_round(config: DaggerConfig, out: Path, r: int) -> dict[int, dict[st
             label_sees=config.expert_sees,
             rules=config.rules,
             lengths=config.lengths,
+            keep_bonus=config.keep_bonus,
         )
     return new

@@ -80,6 +80,9 @@ class DaggerConfig:
     lengths: str = "metres"
     """Units of the network's input lengths: metres (the same local picture at every N) or
     radius (over R, release 0.2.0's)."""
+    keep_bonus: float = 0.0
+    """Seconds of payoff by which the labelling expert prefers each defender's current target
+    (0: none): labels then keep a pursuit unless the matching gains more than that."""
     rollout_replan_every: int = 1
     """The network decides every this many steps (and at every event) in its own games:
     the rate it is played at, 10 for ``gnn``."""
@@ -111,6 +114,15 @@ class DaggerConfig:
         for name in ("max_states", "epochs_last"):
             if getattr(self, name) is not None:
                 _check_int(name, getattr(self, name), 1)
+        if (
+            not isinstance(self.keep_bonus, int | float)
+            or isinstance(self.keep_bonus, bool)
+            or not math.isfinite(self.keep_bonus)
+            or not 0 <= self.keep_bonus <= 100
+        ):
+            raise PerimeterDefenseError(
+                f"keep_bonus must be a number in [0, 100] seconds; got {self.keep_bonus!r}"
+            )
         for name in ("lr", "sigma"):
             value = getattr(self, name)
             if not isinstance(value, int | float) or not math.isfinite(value) or value <= 0:

@@ -16,12 +16,22 @@ from perimeter_defense.policies.base import Policy
 from perimeter_defense.sim.game import Game
 
 
-def expert_assignment(payoffs: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
+def expert_assignment(
+    payoffs: np.ndarray,
+    mask: np.ndarray | None = None,
+    incumbent: np.ndarray | None = None,
+    keep_bonus: float = 0.0,
+) -> np.ndarray:
     """Target intruder of each defender under the expert's maximum matching.
 
     Args:
         payoffs: payoff ``p*`` of each pair; ``+inf`` or NaN marks a pair that is not allowed.
         mask: optional boolean array, ``True`` where a pair is allowed.
+        incumbent: ``(n,)`` each defender's current target (``-1``: none). With ``keep_bonus``
+            its pair counts ``keep_bonus`` lower in the sum of payoffs: among matchings with
+            the most pairs, the expert keeps a defender's target unless another matching is
+            better by more than that (the count of pairs comes first as always).
+        keep_bonus: non-negative, in the payoffs' units.
 
     Shapes:
         payoffs: ``(n, m)``; mask: ``(n, m)``; returns ``(n,)`` int, the intruder index of each
@@ -31,6 +41,12 @@ def expert_assignment(payoffs: np.ndarray, mask: np.ndarray | None = None) -> np
     if payoffs.ndim != 2:
         raise PerimeterDefenseError(f"payoffs must have shape (n, m); got {payoffs.shape}")
     allowed = np.isfinite(payoffs) & (payoffs < 0)
+    if incumbent is not None and keep_bonus > 0:
+        rows = np.flatnonzero(np.asarray(incumbent) >= 0)
+        cols = np.asarray(incumbent)[rows]
+        keep = allowed[rows, cols]
+        payoffs = payoffs.copy()
+        payoffs[rows[keep], cols[keep]] -= keep_bonus
     if mask is not None:
         mask = np.asarray(mask, dtype=bool)
         if mask.shape != payoffs.shape:
