@@ -78,7 +78,7 @@ def test_policy_plays_and_holds_no_dead_targets(checkpoint):
 
 def test_collect_and_train_smoke(checkpoint):
     data = collect(ExpertPolicy(), 10, games=2, seed=5, record_every=50, replan_every=10)
-    assert data["label"].shape[1] == 10 and data["cand"].shape[2:] == (10, 8)
+    assert data["label"].shape[1] == 10 and data["cand"].shape[2:] == (10, 9)
     model, info = train_model({10: data}, CoordConfig(hidden=16, message=8), epochs=1, log=None)
     assert len(info["history"]) == 1
     x, _ = coord_inputs(Game(sample_scenario(10, seed=0)), None)
@@ -105,7 +105,8 @@ def test_fused_inference_equals_the_reference_forward(n, seed):
 def test_shipped_network_decides_the_same_on_both_paths():
     policy = CoordinationPolicy()
     game = Game(sample_scenario(100, seed=4))
-    x, _ = coord_inputs(game, None)
+    cfg = policy.model.config
+    x, _ = coord_inputs(game, None, lengths=cfg.lengths, breaching=cfg.breaching_feature)
     with torch.no_grad():
         ref = policy.model(**x.torch())
     assert torch.equal(policy.model.decide(**x.torch()).argmax(-1), ref.argmax(-1))
@@ -142,12 +143,12 @@ def test_lengths_in_metres_are_the_radius_inputs_times_r(n):
     radius, _ = coord_inputs(game, None, lengths="radius")
     m = metres.cmask
     assert np.array_equal(m, radius.cmask)
-    for k in (0, 1, 4, 5):  # R dpsi, R phi_D, local x, local y
+    for k in (0, 1, 4, 5, 8):  # R dpsi, R phi_D, local x, local y, breaching arc
         np.testing.assert_allclose(metres.cand[..., k][m], r * radius.cand[..., k][m], atol=1e-4)
     np.testing.assert_allclose(metres.cand[..., 2][m], r * radius.cand[..., 2][m] - r, atol=1e-4)
     np.testing.assert_allclose(metres.cand[..., 3][m], r * radius.cand[..., 3][m], atol=1e-4)
     np.testing.assert_allclose(metres.cpos, r * radius.cpos, atol=1e-4)
-    np.testing.assert_array_equal(metres.cand[..., 6:], radius.cand[..., 6:])
+    np.testing.assert_array_equal(metres.cand[..., 6:8], radius.cand[..., 6:8])
 
 
 def test_a_network_saved_before_the_lengths_field_reads_lengths_over_r(tmp_path):

@@ -376,6 +376,12 @@ def add_dagger(sub: argparse._SubParsersAction) -> None:
         f" (over R) (default: {d.lengths})",
     )
     net.add_argument(
+        "--no-breaching-feature",
+        dest="breaching_feature",
+        action="store_false",
+        help="leave out each candidate's breaching-point channel (default: with it)",
+    )
+    net.add_argument(
         "--no-messages",
         dest="use_messages",
         action="store_false",
@@ -474,6 +480,7 @@ def dagger_config(args: argparse.Namespace):
         round0_previous=args.round0_previous,
         lengths=args.lengths,
         keep_bonus=args.keep_bonus,
+        breaching_feature=args.breaching_feature,
         rollout_replan_every=args.rollout_replan_every,
         rules=build_rules(args),
     )

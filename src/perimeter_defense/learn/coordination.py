@@ -43,6 +43,7 @@ from perimeter_defense.learn.coordination_inputs import (
     CAND_CHANNELS,
     LENGTHS,
     CoordInputs,
+    candidate_channels,
     coord_inputs,
     edges_from_neighbours,
     expert_labels,
@@ -82,6 +83,8 @@ class CoordConfig:
     """False: no communication at all (the ``mlp`` policy)."""
     lengths: str = "metres"
     """Units of the input lengths: ``metres`` or ``radius`` (over R, release 0.2.0's)."""
+    breaching_feature: bool = True
+    """Describe each candidate also by its pair's breaching point (release 0.2.0's: no)."""
 
     def __post_init__(self) -> None:
         for name, value, top in (
@@ -117,7 +120,7 @@ class CoordinationNetwork(nn.Module):
         super().__init__()
         self.config = config
         h, d = config.hidden, config.message
-        self.encoder = _mlp(CAND_CHANNELS + 1, h, h)
+        self.encoder = _mlp(candidate_channels(config.breaching_feature) + 1, h, h)
         self.pool = _mlp(2 * h, h, h)
         self.send = nn.ModuleList(_mlp(h + 3, h, d) for _ in range(config.rounds))
         self.edge = nn.ModuleList(_mlp(d + 1 + 4, h, d) for _ in range(config.rounds))
@@ -325,8 +328,8 @@ def load_coord(path: str | os.PathLike) -> tuple[CoordinationNetwork, dict]:
     path = Path(path)
     data = read_checkpoint_file(path, CHECKPOINT_FORMAT)
     try:
-        # networks saved before the lengths field saw lengths over R
-        config = CoordConfig(**{"lengths": "radius", **data["config"]})
+        # networks saved before these fields saw lengths over R and no breaching channel
+        config = CoordConfig(**{"lengths": "radius", "breaching_feature": False, **data["config"]})
         state = data["state_dict"]
         bad = [k for k, v in state.items() if v.is_floating_point() and not torch.isfinite(v).all()]
         if bad:
@@ -394,14 +397,18 @@ class CoordinationPolicy(Policy):
 
     def logits(self, game: Game) -> tuple[np.ndarray, Observation, CoordInputs]:
         cfg = self.model.config
-        inputs, obs = coord_inputs(game, self.previous, cfg.n_candidates, cfg.lengths)
+        inputs, obs = coord_inputs(
+            game, self.previous, cfg.n_candidates, cfg.lengths, cfg.breaching_feature
+        )
         out = self.model.decide(**inputs.torch())
         return out.numpy(), obs, inputs
 
     def forward_pass(self, game: Game):
         """A call of the network alone on this game's inputs (for timing)."""
         cfg = self.model.config
-        inputs, _ = coord_inputs(game, self.previous, cfg.n_candidates, cfg.lengths)
+        inputs, _ = coord_inputs(
+            game, self.previous, cfg.n_candidates, cfg.lengths, cfg.breaching_feature
+        )
         tensors = inputs.torch()
 
         def forward() -> None:

@@ -33,6 +33,16 @@ if TYPE_CHECKING:
 #: candidate channels: rel. azimuth, elevation, distance, payoff, local x, local y (each a
 #: length, see ``LENGTHS``), previous target flag, payoff-negative flag
 CAND_CHANNELS = 8
+#: ... and, with ``breaching=True``, a 9th: where the pursuit leads, the pair's optimal
+#: breaching point (paper eq. 3) as its azimuth from the defender's (an arc length in metres)
+BREACHING_CHANNELS = CAND_CHANNELS + 1
+
+
+def candidate_channels(breaching: bool) -> int:
+    """Channels per candidate of a network with or without the breaching-point channel."""
+    return BREACHING_CHANNELS if breaching else CAND_CHANNELS
+
+
 #: Who labels the states: the full matching, each defender matched among its candidates, or
 #: the full matching with outside targets turned into the candidate heading the same way.
 EXPERT_SEES = ("all", "candidates", "heading")
@@ -87,12 +97,14 @@ def coord_inputs(
     previous: np.ndarray | None,
     n_candidates: int | None = None,
     lengths: str = "metres",
+    breaching: bool = True,
 ) -> tuple[CoordInputs, Observation]:
     """Inputs of every defender of ``game`` (``previous``: ``(B, N)`` last targets or None).
 
     ``n_candidates``: the ``N_A^f`` the network was trained with, when the game perceives
-    another number. ``lengths``: one of ``LENGTHS``. Returns the inputs and the observation
-    (for the candidates' indices)."""
+    another number. ``lengths``: one of ``LENGTHS``. ``breaching``: add the breaching-point
+    channel (:data:`BREACHING_CHANNELS` in all). Returns the inputs and the observation (for
+    the candidates' indices)."""
     if lengths not in LENGTHS:
         raise PerimeterDefenseError(f"lengths must be one of {', '.join(LENGTHS)}; got {lengths!r}")
     perception = game.perception_config
@@ -134,17 +146,28 @@ def coord_inputs(
         lx, ly = (np.clip(v, -LENGTH_CLIP, LENGTH_CLIP) for v in (lx, ly))
         spherical = np.clip(spherical, -LENGTH_CLIP, LENGTH_CLIP)
         slot_p = np.clip(slot_p, -LENGTH_CLIP, LENGTH_CLIP)
-    feats = np.concatenate(
-        [
-            spherical,
-            slot_p[..., None],
-            lx[..., None],
-            ly[..., None],
-            prev_flag[..., None],
-            (slot_p < 0)[..., None],
-        ],
-        -1,
-    )
+    channels = [
+        spherical,
+        slot_p[..., None],
+        lx[..., None],
+        ly[..., None],
+        prev_flag[..., None],
+        (slot_p < 0)[..., None],
+    ]
+    if breaching:  # each defender solves its own candidate pairs on board, as for p*
+        bb, ii, kk = np.nonzero(m)
+        aim = np.zeros((b, n, f))
+        if bb.size:
+            aim[bb, ii, kk], _ = solve_pairs(
+                game.defenders[bb, ii],
+                game.intruders[bb, obs.candidates[bb, ii, kk]],
+                r,
+                game.config.speed_ratio,
+                validate=False,
+            )
+        arc = wrap_angle(aim - psi[..., None]) * (r / unit)
+        channels.append(np.clip(arc, -LENGTH_CLIP, LENGTH_CLIP)[..., None])
+    feats = np.concatenate(channels, -1)
     feats = np.where(m[..., None], feats, 0.0).astype(np.float32)
     cpos = np.where(m[..., None], cpos, 0.0).astype(np.float32)
     rc = max(game.perception_config.communication_range, 1e-12)
@@ -153,7 +176,7 @@ def coord_inputs(
     t = b * n
     return (
         CoordInputs(
-            feats.reshape(t, f, CAND_CHANNELS),
+            feats.reshape(t, f, candidate_channels(breaching)),
             m.reshape(t, f).copy(),
             cpos.reshape(t, f, 2),
             np.stack([c, s], -1).reshape(t, 2).astype(np.float32),

@@ -44,7 +44,6 @@ from perimeter_defense.io import (
     run_folder_lock,
 )
 from perimeter_defense.learn.coordination import (
-    CAND_CHANNELS,
     CoordConfig,
     CoordinationNetwork,
     CoordinationPolicy,
@@ -54,6 +53,7 @@ from perimeter_defense.learn.coordination import (
     load_coord,
     save_coord,
 )
+from perimeter_defense.learn.coordination_inputs import candidate_channels
 from perimeter_defense.learn.dagger_config import DaggerConfig
 from perimeter_defense.policies.base import Policy
 from perimeter_defense.policies.expert import ExpertPolicy
@@ -111,6 +111,7 @@ def collect(
     rules: Rules | None = None,
     lengths: str = "metres",
     keep_bonus: float = 0.0,
+    breaching: bool = True,
 ) -> dict[str, np.ndarray]:
     """States of ``games`` N-vs-N games played by ``policy`` under ``rules``, one kept every
     ``record_every`` steps, each labelled by the expert (``rules``: default ``Rules()``).
@@ -134,7 +135,9 @@ def collect(
     replan, since, step = True, 0, 0
     while not game.done.all():
         if step % record_every == 0:
-            inputs, obs = coord_inputs(game, prev if use_previous else None, lengths=lengths)
+            inputs, obs = coord_inputs(
+                game, prev if use_previous else None, lengths=lengths, breaching=breaching
+            )
             label = expert_labels(game, obs, label_sees, prev, keep_bonus).reshape(games, n)
             live = ~game.done
             f = obs.candidates.shape[-1]
@@ -211,7 +214,7 @@ def check_round(
         if s == 0:
             raise PerimeterDefenseError(f"{where!r} holds no state of team size {n}")
         shapes = {
-            "cand": ((s, n, f, CAND_CHANNELS), np.float32),
+            "cand": ((s, n, f, candidate_channels(config.breaching_feature)), np.float32),
             "cmask": ((s, n, f), np.bool_),
             "cpos": ((s, n, f, 2), np.float32),
             "rot": ((s, n, 2), np.float32),
@@ -698,5 +701,6 @@ def _collect_round(config: DaggerConfig, out: Path, r: int) -> dict[int, dict[st
             rules=config.rules,
             lengths=config.lengths,
             keep_bonus=config.keep_bonus,
+            breaching=config.breaching_feature,
         )
     return new

@@ -80,6 +80,8 @@ class DaggerConfig:
     lengths: str = "metres"
     """Units of the network's input lengths: metres (the same local picture at every N) or
     radius (over R, release 0.2.0's)."""
+    breaching_feature: bool = True
+    """Describe each candidate also by its pair's breaching point (where pursuing it leads)."""
     keep_bonus: float = 0.0
     """Seconds of payoff by which the labelling expert prefers each defender's current target
     (0: none): labels then keep a pursuit unless the matching gains more than that."""
@@ -169,6 +171,7 @@ class DaggerConfig:
             sigma=self.sigma,
             use_messages=self.use_messages,
             lengths=self.lengths,
+            breaching_feature=self.breaching_feature,
         )
 
     def to_json(self) -> dict[str, Any]:
