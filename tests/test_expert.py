@@ -94,3 +94,18 @@ def test_the_expert_keeps_current_targets_within_the_bonus():
     # the count of pairs still comes first: a kept pair never costs a capture
     two = np.array([[-10.0, -1.0], [-1.0, 5.0]])
     assert expert_assignment(two, incumbent=np.array([0, -1]), keep_bonus=50.0).tolist() == [1, 0]
+
+
+def test_expert_heading_pursues_only_candidates_and_the_experts_own_when_it_can():
+    from perimeter_defense.policies.expert import ExpertPolicy, HeadingExpertPolicy
+    from perimeter_defense.sim.game import Game
+    from perimeter_defense.sim.scenarios import sample_scenario
+
+    game = Game(sample_scenario(60, seed=3, games=2))
+    obs = game.observation()
+    chosen = HeadingExpertPolicy().act(game)
+    full = ExpertPolicy().act(game)
+    is_candidate = (obs.candidates == chosen[..., None]) & obs.candidate_mask
+    assert is_candidate.any(-1)[chosen >= 0].all()
+    own = ((obs.candidates == full[..., None]) & obs.candidate_mask).any(-1) & (full >= 0)
+    assert (chosen[own] == full[own]).all()

@@ -21,7 +21,7 @@ from perimeter_defense.learn.features import (
     expert_slots,
     local_candidate_payoffs,
 )
-from perimeter_defense.policies.expert import expert_assignment
+from perimeter_defense.policies.expert import expert_assignment, nearest_heading_slots
 from perimeter_defense.sim.game import Game
 from perimeter_defense.sim.geometry import dome_to_cartesian, wrap_angle
 from perimeter_defense.sim.perception import Observation, observe, perceived
@@ -227,27 +227,6 @@ def expert_labels(
     out = np.where(status == LABELLED, label, -1).astype(np.int64)
     out = np.where(status == NO_TARGET, f, out)
     if sees == "heading":
-        out = _nearest_heading(game, obs, targets, status, out)
+        lost = (status == NOT_A_CANDIDATE) & obs.candidate_mask.any(-1)
+        out = np.where(lost, nearest_heading_slots(game, obs, targets), out)
     return out.reshape(-1)
-
-
-def _nearest_heading(
-    game: Game, obs: Observation, targets: np.ndarray, status: np.ndarray, out: np.ndarray
-) -> np.ndarray:
-    """``out`` with each defender whose expert target is not a candidate labelled with the
-    candidate whose breaching azimuth lies nearest that of the target."""
-    b, i = np.nonzero((status == NOT_A_CANDIDATE) & obs.candidate_mask.any(-1))
-    if b.size == 0:
-        return out
-    r, nu = game.radius, game.config.speed_ratio
-    me = game.defenders[b, i]
-    aim, _ = solve_pairs(me, game.intruders[b, targets[b, i]], r, nu, validate=False)
-    slots = np.maximum(obs.candidates[b, i], 0)
-    theirs, _ = solve_pairs(
-        me[:, None, :], game.intruders[b[:, None], slots], r, nu, validate=False
-    )
-    gap = np.abs(wrap_angle(theirs - aim[:, None]))
-    gap = np.where(obs.candidate_mask[b, i], gap, np.inf)
-    out = out.copy()
-    out[b, i] = np.argmin(gap, axis=-1)
-    return out

@@ -47,6 +47,7 @@ class PolicyStyle:
 #: variant ``NAME+negotiate`` keeps its policy's colour and marker, dashed with a hollow marker.
 POLICY_STYLES: dict[str, PolicyStyle] = {
     "expert": PolicyStyle("black", "s"),
+    "expert-heading": PolicyStyle("dimgray", "*"),
     "gnn": PolicyStyle("tab:blue", "o"),
     "gnn-paper": PolicyStyle("tab:cyan", "D"),
     "mlp": PolicyStyle("tab:red", "^"),

@@ -14,6 +14,9 @@ from scipy.optimize import linear_sum_assignment
 from perimeter_defense.errors import PerimeterDefenseError
 from perimeter_defense.policies.base import Policy
 from perimeter_defense.sim.game import Game
+from perimeter_defense.sim.geometry import wrap_angle
+from perimeter_defense.sim.perception import Observation
+from perimeter_defense.sim.solver import solve_pairs
 
 
 def expert_assignment(
@@ -171,3 +174,45 @@ class ExpertPolicy(Policy):
         for k in range(game.batch):  # one linear assignment per game
             targets[k] = expert_assignment(p[k])
         return targets
+
+
+def nearest_heading_slots(game: Game, obs: Observation, targets: np.ndarray) -> np.ndarray:
+    """``(B, N)`` the candidate slot of each defender whose breaching point, against that
+    defender, lies nearest (in azimuth) the breaching point of its target ``targets``:
+    among its own candidates, the pursuit that moves it the way pursuing the target would.
+    ``-1`` where the defender has no target or no candidate."""
+    out = np.full(targets.shape, -1, dtype=np.int64)
+    b, i = np.nonzero((targets >= 0) & obs.candidate_mask.any(-1) & game.defender_alive)
+    if b.size == 0:
+        return out
+    r, nu = game.radius, game.config.speed_ratio
+    me = game.defenders[b, i]
+    aim, _ = solve_pairs(me, game.intruders[b, targets[b, i]], r, nu, validate=False)
+    slots = np.maximum(obs.candidates[b, i], 0)
+    theirs, _ = solve_pairs(
+        me[:, None, :], game.intruders[b[:, None], slots], r, nu, validate=False
+    )
+    gap = np.abs(wrap_angle(theirs - aim[:, None]))
+    gap = np.where(obs.candidate_mask[b, i], gap, np.inf)
+    out[b, i] = np.argmin(gap, axis=-1)
+    return out
+
+
+class HeadingExpertPolicy(Policy):
+    """``expert-heading``: the expert's matching (full information), each defender restricted
+    to its own candidates: it pursues its target when that is a candidate, else the candidate
+    whose breaching point lies nearest its target's. What ``gnn`` learns to do, played by the
+    centralised expert: the best a policy that only ever pursues its candidates is shown to
+    reach here."""
+
+    name = "expert-heading"
+
+    def act(self, game: Game) -> np.ndarray:
+        obs = game.observation()
+        targets = ExpertPolicy().act(game)
+        hit = (
+            obs.candidate_mask & (obs.candidates == targets[..., None]) & (targets[..., None] >= 0)
+        )
+        slot = np.where(hit.any(-1), np.argmax(hit, -1), nearest_heading_slots(game, obs, targets))
+        chosen = np.take_along_axis(obs.candidates, np.maximum(slot, 0)[..., None], -1)[..., 0]
+        return np.where((slot >= 0) & game.defender_alive, chosen, -1).astype(np.int64)

@@ -16,7 +16,7 @@ from typing import Any
 from perimeter_defense.errors import PerimeterDefenseError
 from perimeter_defense.policies.base import Policy
 from perimeter_defense.policies.baselines import GreedyPolicy, RandomPolicy
-from perimeter_defense.policies.expert import ExpertPolicy
+from perimeter_defense.policies.expert import ExpertPolicy, HeadingExpertPolicy
 from perimeter_defense.policies.negotiated import NEGOTIATE_SUFFIX, NegotiatedPolicy
 
 PolicyFactory = Callable[..., Policy]
@@ -54,6 +54,7 @@ class PolicySpec:
 #: rate study in the documentation); random stays at 1, fewer draws would change its stream.
 POLICIES: dict[str, PolicySpec | PolicyFactory | str] = {
     "expert": PolicySpec(ExpertPolicy, "state", replan_every=10),
+    "expert-heading": PolicySpec(HeadingExpertPolicy, "state", replan_every=10),
     "greedy": PolicySpec(GreedyPolicy, replan_every=10),
     "random": PolicySpec(RandomPolicy),
     "gnn": PolicySpec(
