@@ -49,7 +49,7 @@ def figure(rows: list[dict], path: Path) -> None:
 
 
 def main() -> None:
-    from perimeter_defense.experiments.pursuit import duplicate_pursuit
+    from perimeter_defense.experiments.pursuit import candidate_sharing, duplicate_pursuit
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--policies", nargs="+", type=parse_policy, required=True)
@@ -58,9 +58,15 @@ def main() -> None:
     parser.add_argument("--json", type=Path, default=None)
     parser.add_argument("--figure", type=Path, default=None)
     args = parser.parse_args()
-    rows = []
+    rows, sharing = [], []
     for item in args.sizes.split(","):
         n, games = (int(v) for v in item.split(":"))
+        shared = {"team_size": n, **candidate_sharing(n, seed=args.seed)}
+        sharing.append(shared)
+        print(
+            f"N={n}: {shared['defenders_per_candidate']:.1f} defenders per candidate intruder,"
+            f" {shared['pairs_within_hops']:.2f} of their pairs within K hops"
+        )
         for label, policy, checkpoint in args.policies:
             row = duplicate_pursuit(policy, n, games, args.seed, checkpoint=checkpoint)
             rows.append({"label": label, **row})
@@ -70,7 +76,11 @@ def main() -> None:
                 f" switches {row['switch_fraction']:.3f}, caught {caught:.3f}"
             )
             if args.json is not None:
-                record = {"command": " ".join(["python", *sys.argv]), "rows": rows}
+                record = {
+                    "command": " ".join(["python", *sys.argv]),
+                    "rows": rows,
+                    "candidate_sharing": sharing,
+                }
                 args.json.write_text(json.dumps(record, indent=1) + "\n")
     if args.figure is not None:
         figure(rows, args.figure)

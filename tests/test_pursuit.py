@@ -33,3 +33,12 @@ def test_switches_count_leaving_a_live_target():
     tally(game, np.array([[1, 1, 2]]))  # defender 0 leaves intruder 0, which is alive
     assert tally.switches == 1 and tally.defenders == 5
     assert duplicate_pursuit("random", 10, 1, seed=5)["switch_fraction"] == 0.0
+
+
+def test_candidate_sharing_counts_defenders_per_candidate():
+    from perimeter_defense.experiments.pursuit import candidate_sharing
+
+    small, large = candidate_sharing(10, seed=1), candidate_sharing(200, seed=1)
+    assert 1 <= small["defenders_per_candidate"] <= 10
+    assert large["defenders_per_candidate"] > small["defenders_per_candidate"]
+    assert 0 <= large["pairs_within_hops"] <= small["pairs_within_hops"] <= 1

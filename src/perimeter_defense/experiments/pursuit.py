@@ -107,3 +107,37 @@ def duplicate_pursuit(
         "switch_fraction": total.switch_fraction,
         "fraction_caught_per_game": caught,
     }
+
+
+def candidate_sharing(n: int, seed: int = 0, hops: int | None = None) -> dict[str, float]:
+    """How many defenders share each candidate intruder at the start of an N-vs-N game, and
+    how many of those competitors can hear each other within ``hops`` (default the
+    perception's ``K``) over the communication graph: the conflicts messages can settle.
+
+    Returns ``defenders_per_candidate`` (mean over intruders that are somebody's candidate),
+    ``candidate_intruders`` (how many are) and ``pairs_within_hops`` (the share of pairs of
+    defenders sharing a candidate that lie within ``hops`` of each other).
+    """
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import shortest_path
+
+    game = Game(sample_scenario(n, seed=seed))
+    obs = game.observation()
+    hops = game.perception_config.hops if hops is None else hops
+    cand, mask = obs.candidates[0], obs.candidate_mask[0]
+    i, k = np.nonzero(obs.neighbour_mask[0])
+    j = obs.neighbours[0][i, k]
+    graph = sp.coo_matrix((np.ones(i.size), (i, j)), shape=(n, n))
+    dist = shortest_path(graph.tocsr(), directed=False, unweighted=True)
+    sizes, near = [], []
+    for intruder in np.unique(cand[mask]):
+        who = np.flatnonzero(((cand == intruder) & mask).any(-1))
+        sizes.append(who.size)
+        if who.size > 1:
+            sub = dist[np.ix_(who, who)][np.triu_indices(who.size, 1)]
+            near.append(float(np.mean(sub <= hops)))
+    return {
+        "defenders_per_candidate": float(np.mean(sizes)) if sizes else 0.0,
+        "candidate_intruders": float(len(sizes)),
+        "pairs_within_hops": float(np.mean(near)) if near else float("nan"),
+    }
