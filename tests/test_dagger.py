@@ -366,3 +366,44 @@ def test_a_symlinked_log_txt_is_refused_and_never_followed(tmp_path):
         run_dagger(TINY, out, log=None)
     assert target.read_text() == "keep\n"
     assert not (out / "data-round0.npz").exists()
+
+
+# -- the shipped recipe ---------------------------------------------------------------------
+
+RECIPE = Path(dagger.__file__).parents[1] / "pretrained" / "gnn.toml"
+
+
+def _recipe_config(*extra: str) -> DaggerConfig:
+    from perimeter_defense.cli.learning import dagger_config
+
+    argv = ["dagger", "--config", str(RECIPE), "--out", "unused", *extra]
+    return dagger_config(cli._parse(cli.build_parser(), argv))
+
+
+def test_the_shipped_gnn_comes_from_the_shipped_recipe():
+    """gnn.pt records the checksum of the recipe it was trained by: that of gnn.toml."""
+    import hashlib
+
+    from perimeter_defense.learn.coordination import load_coord
+    from perimeter_defense.learn.paths import default_checkpoint
+
+    record = {"format": dagger.RUN_FORMAT, "dagger_config": _recipe_config().to_json()}
+    want = hashlib.sha256(dagger._json_bytes(record)).hexdigest()
+    _, meta = load_coord(default_checkpoint("gnn"))
+    assert meta["config_sha256"] == want
+    assert meta["round"] == _recipe_config().rounds
+
+
+def test_a_tiny_run_of_the_shipped_recipe_is_deterministic(tmp_path):
+    """The recipe's command with its sizes cut down, run twice: the same files."""
+    tiny = ("--rounds", "1", "--sizes", "3:1,6:1:50", "--epochs", "1", "--epochs-last", "1")
+    outs = []
+    for name in ("a", "b"):
+        out = tmp_path / name
+        argv = ["dagger", "--config", str(RECIPE), "--out", str(out), *tiny]
+        assert cli.main(argv) == 0
+        outs.append(files(out))
+    assert outs[0] == outs[1] and "model-round1.pt" in outs[0]
+    manifest = json.loads((tmp_path / "a" / "manifest.json").read_text())
+    command = manifest["invocations"][0]["command"]
+    assert command.startswith("perimeter-defense dagger --config ") and "--rounds 1" in command

@@ -125,6 +125,7 @@ def _parse(parser: argparse.ArgumentParser, argv: list[str]) -> argparse.Namespa
         sub.error(f"unrecognized arguments: {' '.join(extras)}{suggest_option(sub, extras[0])}")
     rest = argv[argv.index(args.command) + 1 :]
     args.given = explicit_dests(sub, rest) | set(config)
+    args.argv = list(argv)  # the command line as given, for the records runs keep
     return args
 
 

@@ -491,7 +491,7 @@ def run_dagger(args: argparse.Namespace) -> int:
     config = dagger_config(args)  # checked before PyTorch is imported: refusals stay fast
     from perimeter_defense.learn.dagger import run_dagger as dagger
 
-    command = shlex.join(["perimeter-defense", *sys.argv[1:]])
+    command = shlex.join(["perimeter-defense", *getattr(args, "argv", sys.argv[1:])])
     result = dagger(
         config,
         args.out,
