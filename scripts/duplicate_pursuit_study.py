@@ -57,8 +57,14 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=30_000)
     parser.add_argument("--json", type=Path, default=None)
     parser.add_argument("--figure", type=Path, default=None)
+    parser.add_argument(
+        "--keep", action="store_true", help="keep the rows already in --json, add the others"
+    )
     args = parser.parse_args()
     rows, sharing = [], []
+    if args.keep and args.json is not None and args.json.exists():
+        rows = json.loads(args.json.read_text())["rows"]
+    done = {(r["label"], r["team_size"]) for r in rows}
     for item in args.sizes.split(","):
         n, games = (int(v) for v in item.split(":"))
         shared = {"team_size": n, **candidate_sharing(n, seed=args.seed)}
@@ -68,6 +74,8 @@ def main() -> None:
             f" {shared['pairs_within_hops']:.2f} of their pairs within K hops"
         )
         for label, policy, checkpoint in args.policies:
+            if (label, n) in done:
+                continue
             row = duplicate_pursuit(policy, n, games, args.seed, checkpoint=checkpoint)
             rows.append({"label": label, **row})
             caught = sum(row["fraction_caught_per_game"]) / games
