@@ -455,3 +455,22 @@ def test_an_impossible_batch_is_refused_at_construction():
 
     with pytest.raises(PerimeterDefenseError, match="exceeds the limit"):
         batched_env(num_envs=10**6)
+
+
+def test_complex_or_boolean_continuous_actions_are_refused():
+    from perimeter_defense.env import batched_env
+
+    env = batched_env(num_envs=1, action_type="continuous", **SMALL)
+    env.reset(seed=0)
+    for bad in (np.full((1, 3), 0.5 + 1j), np.ones((1, 3), dtype=bool)):
+        with pytest.raises(PerimeterDefenseError, match="real numbers"):
+            env.step(bad)
+    e = parallel_env(action_type="continuous", **SMALL)
+    e.reset(seed=0)
+    with pytest.raises(PerimeterDefenseError, match="one finite angle"):
+        e.step({a: 0.5 + 1j for a in e.agents})
+
+
+def test_an_intruder_action_count_past_its_cap_is_refused():
+    with pytest.raises(PerimeterDefenseError, match="intruder_actions must lie in"):
+        parallel_env(intruder_actions=10**8, **SMALL)

@@ -58,6 +58,14 @@ from perimeter_defense.sim.solver import solve_pairs
 _SEED_SPAN = 2**31 - 1
 
 
+def real_angles(actions: np.ndarray, what: str) -> np.ndarray:
+    """``actions`` as float angles; a complex, boolean or non-numeric array is refused (a cast
+    would drop an imaginary part with only a warning)."""
+    if actions.dtype.kind not in "iuf":
+        raise PerimeterDefenseError(f"{what} must be real numbers; got dtype {actions.dtype}")
+    return actions.astype(float)
+
+
 def check_seed(seed: object) -> None:
     """Raise unless ``seed`` is None or a non-negative integer (the environments' seeds)."""
     if seed is None:
@@ -293,7 +301,7 @@ class BatchedEnv:
         if actions.shape != (b, n):
             raise PerimeterDefenseError(f"actions must have shape {(b, n)}; got {actions.shape}")
         if not self.discrete:
-            theta = actions.astype(float)
+            theta = real_angles(actions, "continuous actions")
             if not np.isfinite(theta).all():
                 raise PerimeterDefenseError("continuous actions must be finite angles")
             headings = wrap_angle(game.defenders[..., 0] + theta)
@@ -326,7 +334,7 @@ class BatchedEnv:
             top = self.intruder_n_actions - 1
             if (actions < 0).any() or (actions > top).any():
                 raise PerimeterDefenseError(f"discrete intruder actions must lie in [0, {top}]")
-        elif not np.isfinite(actions.astype(float)).all():
+        elif not np.isfinite(real_angles(actions, "continuous intruder actions")).all():
             raise PerimeterDefenseError("continuous intruder actions must be finite angles")
         azimuth = intruder_headings(
             game.intruders,

@@ -15,6 +15,9 @@ from perimeter_defense.sim.perception import PerceptionConfig
 from perimeter_defense.sim.rules import Rules
 from perimeter_defense.sim.scenarios import SCENARIOS, ScenarioConfig
 
+#: Most discrete headings of an intruder (one every 0.1 degree): each step lays them all out.
+MAX_INTRUDER_ACTIONS = 3600
+
 ACTION_TYPES = ("discrete", "continuous")
 RENDER_MODES = ("rgb_array", "human")
 #: Who learns: the defenders (the intruders play their strategy, the paper's equilibrium
@@ -171,8 +174,10 @@ def parse_options(
         raise PerimeterDefenseError(
             f"unknown agents {agents!r}; choose one of {', '.join(AGENT_MODES)}"
         )
-    if count("intruder_actions", intruder_actions) < 1:
-        raise PerimeterDefenseError("intruder_actions must be at least 1")
+    if not 1 <= count("intruder_actions", intruder_actions) <= MAX_INTRUDER_ACTIONS:
+        raise PerimeterDefenseError(
+            f"intruder_actions must lie in [1, {MAX_INTRUDER_ACTIONS}]; got {intruder_actions!r}"
+        )
     count("intruder_observed_defenders", intruder_observed_defenders)
     count("render_game", render_game)
     if not isinstance(observe_target, (bool, np.bool_)):

@@ -93,6 +93,7 @@ from perimeter_defense.env.layout import (
 )
 from perimeter_defense.env.options import RENDER_MODES
 from perimeter_defense.errors import PerimeterDefenseError
+from perimeter_defense.io import shorten
 from perimeter_defense.policies.base import Policy
 from perimeter_defense.sim.game import Game, GameConfig
 from perimeter_defense.sim.perception import PerceptionConfig
@@ -387,7 +388,12 @@ class PerimeterDefenseEnv(ParallelEnv):
             if not 0 <= k <= top:
                 raise PerimeterDefenseError(f"discrete action must lie in [0, {top}]; got {k}")
             return k
-        value = np.asarray(action, dtype=float).reshape(-1)
+        raw = np.asarray(action)
+        if raw.dtype.kind not in "iuf":
+            raise PerimeterDefenseError(
+                f"a continuous action must be one finite angle; got {shorten(repr(action))}"
+            )
+        value = raw.astype(float).reshape(-1)
         if value.size != 1 or not np.isfinite(value[0]):
             raise PerimeterDefenseError(
                 f"a continuous action must be one finite angle; got {action!r}"
