@@ -226,3 +226,12 @@ def test_a_malformed_manifest_is_one_line(tmp_path, manifest):
 def test_a_team_too_large_to_label_is_refused_before_any_work():
     with pytest.raises(PerimeterDefenseError, match="team_size must be at most 5000"):
         DatagenConfig(samples=10, team_size=20_000)
+
+
+def test_a_shard_holds_exactly_the_members_the_reader_accepts(tmp_path):
+    from perimeter_defense.learn.datagen import SHARD_MEMBERS
+
+    generate(DatagenConfig(samples=10, shard_size=10, team_size=3), tmp_path)
+    (shard,) = tmp_path.glob("*.npz")
+    with np.load(shard) as arrays:
+        assert sorted(arrays.files) == sorted(SHARD_MEMBERS)

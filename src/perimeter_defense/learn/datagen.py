@@ -378,6 +378,24 @@ def read_manifest(folder: str | os.PathLike) -> dict:
     return data
 
 
+#: Every array a shard holds: those training reads, and the raw states (kept so a shard can
+#: be re-labelled or drawn). Any other member of a shard file is refused unread.
+SHARD_MEMBERS = (
+    "intruders",
+    "candidate_mask",
+    "neighbours",
+    "neighbour_mask",
+    "neighbour_index",
+    "alive",
+    "label",
+    "status",
+    "defenders",
+    "intruders_state",
+    "intruder_alive",
+    "radius",
+    "split",
+)
+
 #: Shard arrays training reads: name -> (dtype kind, shape in terms of S, N, F_A, F_D).
 _SHARD_ARRAYS = {
     "intruders": ("f", ("S", "N", "F_A", 4)),
@@ -682,7 +700,7 @@ def load_split(
             raw = read_input_bytes(path, "shard", MAX_SHARD_BYTES)
             if verify and hashlib.sha256(raw).hexdigest() != entry["sha256"]:
                 raise PerimeterDefenseError(f"shard {str(path)!r} does not match its checksum")
-            arrays = npz_arrays(raw, "shard", path, MAX_SHARD_BYTES, expected=_SHARD_ARRAYS)
+            arrays = npz_arrays(raw, "shard", path, MAX_SHARD_BYTES, expected=SHARD_MEMBERS)
             check_shard(arrays, part["config"], f"shard {str(path)!r} of part {name!r}")
             keep = arrays["split"] == code
             out.append(
