@@ -302,3 +302,23 @@ def test_scenario_coordinates_are_finite_and_near_the_arena(capsys, tmp_path, in
     path.write_text(json.dumps(data))
     code, _, err = run(capsys, "simulate", "--scenario", str(path))
     assert code == 2 and needle in err and err.count("\n") == 1
+
+
+def test_a_corrupt_results_log_is_refused_before_the_estimate(capsys, tmp_path):
+    out = tmp_path / "sweep"
+    out.mkdir()
+    (out / "results.jsonl").write_text('{"key": "a", "row": {}}\nnot json\n{"key": "b"}\n')
+    code = main(["evaluate", "--policies", "expert", "--sizes", "1000", "--trials", "50",
+                 "--out", str(out)])  # fmt: skip
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "corrupt at line 2" in err[0], err
+
+
+def test_an_output_folder_that_is_a_fifo_is_named_as_such(capsys, tmp_path):
+    import os
+
+    fifo = tmp_path / "pipe"
+    os.mkfifo(fifo)
+    code = main(["evaluate", "--policies", "expert", "--sizes", "4", "--out", str(fifo)])
+    err = capsys.readouterr().err
+    assert code == 2 and "not a folder (a FIFO" in err, err

@@ -326,8 +326,9 @@ def check_output_folder(folder: str | Path, option: str) -> None:
     for parent in (Path(folder), *Path(folder).parents):
         if parent.exists():
             if not parent.is_dir():
+                kind = "a file" if parent.is_file() else "not a folder (a FIFO, device or socket)"
                 raise PerimeterDefenseError(
-                    f"{option}: cannot write into {str(folder)!r}: {str(parent)!r} is a file"
+                    f"{option}: cannot write into {str(folder)!r}: {str(parent)!r} is {kind}"
                 )
             try:
                 fd, probe = tempfile.mkstemp(prefix=".write-probe.", dir=parent)
@@ -394,6 +395,7 @@ def announce(what: str, estimate: Any) -> None:
 
 def check_sweep(args: argparse.Namespace) -> None:
     """Bounds and the estimate of a sweep (``evaluate``): games in all, projected cost."""
+    from perimeter_defense.experiments.results import RESULTS_LOG, ResultsLog
     from perimeter_defense.policies.registry import policy_spec
     from perimeter_defense.sim.bounds import (
         MAX_AGENTS,
@@ -422,4 +424,7 @@ def check_sweep(args: argparse.Namespace) -> None:
             game = estimate_run(policy.partition("+")[0], n, n, steps, replan_every=every)
             # the workers play one game each at a time
             total = total + Estimate(game.seconds * trials / cores, game.memory_bytes * cores)
+    log = Path(args.out) / RESULTS_LOG if getattr(args, "out", None) else None
+    if log is not None and log.exists():
+        ResultsLog(log, repair=False)  # a damaged log is refused before any estimate
     announce(f"{len(policies) * len(sizes) * trials:,} games", total)

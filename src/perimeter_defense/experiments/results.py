@@ -137,12 +137,14 @@ class ResultsLog:
     :class:`ResultRow` as it is read.
     """
 
-    def __init__(self, path: str | os.PathLike) -> None:
+    def __init__(self, path: str | os.PathLike, repair: bool = True) -> None:
+        """``repair=False``: only check the log (a reader that does not hold the run's lock
+        must not cut a line another run is writing)."""
         self.path = Path(path)
         self.rows: dict[str, dict[str, Any]] = {}
-        self._load()
+        self._load(repair)
 
-    def _load(self) -> None:
+    def _load(self, repair: bool = True) -> None:
         if not self.path.exists() and not self.path.is_symlink():
             return
         # refuses a link (the appends would not follow it) before reading through it
@@ -184,7 +186,7 @@ class ResultsLog:
                     " (its game is played again) or the log"
                 )
             self.rows.setdefault(key, row)
-        if good < len(data) or (data and not data.endswith(b"\n")):
+        if repair and (good < len(data) or (data and not data.endswith(b"\n"))):
             fd = open_log(self.path, "results log", os.O_RDWR)
             try:
                 os.ftruncate(fd, good)
