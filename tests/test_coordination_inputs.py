@@ -43,3 +43,21 @@ def test_candidates_labels_are_always_a_choice_the_defender_has():
     assert ((labels >= 0) & (labels <= f)).all()
     chosen = labels[labels < f]
     assert len(chosen) > 0
+
+
+@pytest.mark.parametrize("n", [10, 120])
+def test_one_solver_call_gives_the_payoffs_of_the_reference(n):
+    """The payoff channel (over R) equals :func:`local_candidate_payoffs`, the breaching
+    channel the azimuth that solving each pair alone gives."""
+    from perimeter_defense.learn.coordination_inputs import coord_inputs
+    from perimeter_defense.learn.features import local_candidate_payoffs
+
+    game = Game(sample_scenario(n, seed=2, games=2))
+    x, obs = coord_inputs(game, None, lengths="radius")
+    ref = local_candidate_payoffs(obs, game.defenders, game.intruders, game.radius, 1.0)
+    assert np.array_equal(x.cand[..., 3].reshape(ref.shape), ref)
+    b, i, k = (int(v[0]) for v in np.nonzero(obs.candidate_mask))
+    me, them = game.defenders[b, i], game.intruders[b, obs.candidates[b, i, k]]
+    want = wrap_angle(solve_pairs(me, them, game.radius)[0] - me[0])  # the arc over R
+    arc = x.cand.reshape(*obs.candidates.shape, -1)[b, i, k, 8]
+    assert arc == pytest.approx(want, abs=1e-5)

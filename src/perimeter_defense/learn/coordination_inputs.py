@@ -18,8 +18,8 @@ from perimeter_defense.learn.features import (
     LABELLED,
     NO_TARGET,
     NOT_A_CANDIDATE,
+    PAYOFF_CLIP,
     expert_slots,
-    local_candidate_payoffs,
 )
 from perimeter_defense.policies.expert import expert_assignment, nearest_heading_slots
 from perimeter_defense.sim.game import Game
@@ -121,9 +121,21 @@ def coord_inputs(
         )
     r = game.radius
     b, n, f = obs.candidates.shape
-    slot_p = local_candidate_payoffs(
-        obs, game.defenders, game.intruders, r, game.config.speed_ratio
-    )
+    # each defender solves its own candidate pairs on board: payoff p* and breaching azimuth
+    # (one solver call for both; the payoffs as local_candidate_payoffs gives them)
+    m = obs.candidate_mask
+    bb, ii, kk = np.nonzero(m)
+    slot_p = np.zeros((b, n, f), dtype=np.float32)
+    aim = np.zeros((b, n, f))
+    if bb.size:
+        aim[bb, ii, kk], p = solve_pairs(
+            game.defenders[bb, ii],
+            game.intruders[bb, obs.candidates[bb, ii, kk]],
+            r,
+            game.config.speed_ratio,
+            validate=False,
+        )
+        slot_p[bb, ii, kk] = np.clip(p / r, -PAYOFF_CLIP, PAYOFF_CLIP)
     # the unit of every length the network sees: 1 m, or R for the first networks
     unit = 1.0 if lengths == "metres" else r
     cand_idx = np.maximum(obs.candidates, 0)
@@ -138,7 +150,6 @@ def coord_inputs(
     prev_flag = np.zeros((b, n, f), np.float32)
     if previous is not None and previous.shape == (b, n):
         prev_flag = (obs.candidates == previous[..., None]) & (previous[..., None] >= 0)
-    m = obs.candidate_mask
     spherical = obs.intruder_features  # [dpsi, phi_D, r / R]
     if lengths == "metres":
         spherical = spherical * r - np.array([0.0, 0.0, r])  # [R dpsi, R phi_D, r - R]
@@ -154,17 +165,7 @@ def coord_inputs(
         prev_flag[..., None],
         (slot_p < 0)[..., None],
     ]
-    if breaching:  # each defender solves its own candidate pairs on board, as for p*
-        bb, ii, kk = np.nonzero(m)
-        aim = np.zeros((b, n, f))
-        if bb.size:
-            aim[bb, ii, kk], _ = solve_pairs(
-                game.defenders[bb, ii],
-                game.intruders[bb, obs.candidates[bb, ii, kk]],
-                r,
-                game.config.speed_ratio,
-                validate=False,
-            )
+    if breaching:
         arc = wrap_angle(aim - psi[..., None]) * (r / unit)
         channels.append(np.clip(arc, -LENGTH_CLIP, LENGTH_CLIP)[..., None])
     feats = np.concatenate(channels, -1)
