@@ -206,7 +206,7 @@ def test_two_runs_give_identical_files(reference, tmp_path):
     manifest = json.loads((tmp_path / "manifest.json").read_text())
     assert manifest["recipe"] == TINY.to_json()
     assert set(manifest["rounds"]) == {"0", "1"}
-    assert manifest["rounds"]["1"]["4"]["first_seed"] == dagger.game_seed(TINY, 1, 4)
+    assert manifest["rounds"]["1"]["4"]["first_seed"] == TINY.game_seed(1, 4)
     assert manifest["rounds"]["0"]["3"]["states"] > 0
     (run,) = manifest["invocations"]
     assert set(run["cpu_seconds"]) == {"0", "1"} and run["torch"] == torch.__version__

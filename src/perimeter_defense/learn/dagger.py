@@ -20,7 +20,6 @@ the rest. One run at a time may use a folder.
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import io
 import json
@@ -36,7 +35,7 @@ import torch
 
 from perimeter_defense.errors import PerimeterDefenseError
 from perimeter_defense.io import (
-    atomic_path,
+    atomic_write_bytes,
     npz_arrays,
     read_input_bytes,
     read_json,
@@ -55,6 +54,7 @@ from perimeter_defense.learn.coordination import (
 )
 from perimeter_defense.learn.coordination_inputs import candidate_channels
 from perimeter_defense.learn.dagger_config import DaggerConfig
+from perimeter_defense.learn.dagger_manifest import MANIFEST_FILE, RunManifest
 from perimeter_defense.policies.base import Policy
 from perimeter_defense.policies.expert import ExpertPolicy
 from perimeter_defense.sim.game import Game
@@ -62,14 +62,10 @@ from perimeter_defense.sim.rules import Rules
 from perimeter_defense.sim.scenarios import sample_scenario
 
 FIELDS = ("cand", "cmask", "cpos", "rot", "dxyz", "nbr", "nmask", "label")
-TRAIN_SEED_BASE = 1_000_000  # far from the evaluation seeds (0.. and 10000..)
 RUN_FORMAT = "perimeter-defense/dagger-run-v1"
 CONFIG_FILE = "config.json"
 LOG_JSON = "log.json"
 LOG_TEXT = "log.txt"
-#: Provenance of the run: commands, commit, versions, seeds, states and CPU time. The one
-#: file (with log.txt) that differs between two runs of one recipe.
-MANIFEST_FILE = "manifest.json"
 LOCK_FILE = ".dagger.lock"
 #: Largest round of data read back; a round at the default sizes is a few megabytes.
 MAX_ROUND_BYTES = 1 << 30
@@ -90,11 +86,6 @@ def run_files(config: DaggerConfig) -> list[str]:
     rounds = range(config.rounds + 1)
     names = [CONFIG_FILE, LOG_JSON, MANIFEST_FILE]
     return [*names, *map(data_name, rounds), *map(model_name, rounds)]
-
-
-def game_seed(config: DaggerConfig, r: int, n: int) -> int:
-    """Seed of the first game of team size ``n`` in round ``r`` (game ``k`` plays seed + k)."""
-    return TRAIN_SEED_BASE + 10_000 * r + 100 * n + config.seed * 1_000_000
 
 
 # --------------------------------------------------------------------------- collection
@@ -373,22 +364,6 @@ def train_model(
 
 
 # --------------------------------------------------------------------------- files
-def _write_durably(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` atomically and flush it to disk before the rename, so the
-    name never points at a partial file, even after a power cut."""
-    with atomic_path(path) as tmp:
-        with open(tmp, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-    with contextlib.suppress(OSError):  # not every file system lets a folder be fsync'ed
-        fd = os.open(path.parent, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-
-
 def _json_bytes(data: Any) -> bytes:
     return (json.dumps(data, indent=1, sort_keys=True) + "\n").encode()
 
@@ -484,7 +459,7 @@ def _check_config_file(out: Path, config: DaggerConfig) -> dict:
             f"{str(out)!r} holds {found[0]} but no {CONFIG_FILE}: not a run of this version;"
             " use another --out folder"
         )
-    _write_durably(path, _json_bytes(record))
+    atomic_write_bytes(path, _json_bytes(record))
     return record
 
 
@@ -538,7 +513,7 @@ def _run(
     rows: list[dict] = []
     model: CoordinationNetwork | None = None
     start = time.perf_counter()
-    manifest = _Manifest(out / MANIFEST_FILE, config, command)
+    manifest = RunManifest(out / MANIFEST_FILE, config, command)
     for r in range(config.rounds + 1):
         cpu0 = time.process_time()
         path = out / data_name(r)
@@ -552,7 +527,7 @@ def _run(
         if new is None:
             new = _collect_round(config, out, r)
             raw = round_bytes(new)
-            _write_durably(path, raw)
+            atomic_write_bytes(path, raw)
             sha = hashlib.sha256(raw).hexdigest()
         data = merge(data, new)
         data_sha.append(sha)
@@ -587,99 +562,24 @@ def _run(
                 "history": info["history"],
                 "val_acc": info["history"][-1]["val_acc"] if info["history"] else {},
             }
-            _write_durably(model_path, _model_bytes(model, **meta))
+            atomic_write_bytes(model_path, _model_bytes(model, **meta))
             log(f"round {r}: trained in {time.perf_counter() - t0:.0f}s")
         rows.append(_round_row(meta))
-        _write_durably(out / LOG_JSON, _json_bytes(rows))
+        atomic_write_bytes(out / LOG_JSON, _json_bytes(rows))
         manifest.round_done(r, {n: len(g["label"]) for n, g in new.items()}, cpu0)
     last = out / model_name(config.rounds)
     if export is not None:
-        _write_durably(export, read_input_bytes(last, "checkpoint"))
+        atomic_write_bytes(export, read_input_bytes(last, "checkpoint"))
         log(f"network written to {export}")
     log(f"done in {time.perf_counter() - start:.0f}s")
     return {"rounds": rows, "model": str(last)}
-
-
-class _Manifest:
-    """``manifest.json``: what made the run's files. Every invocation of the run is listed
-    with its command, the commit of the code and the CPU seconds it spent per round; the
-    rounds with their game seeds and state counts."""
-
-    def __init__(self, path: Path, config: DaggerConfig, command: str | None) -> None:
-        import platform
-        import sys
-
-        self.path = path
-        old: dict = {}
-        if path.is_file() and not path.is_symlink():
-            with contextlib.suppress(PerimeterDefenseError, ValueError):
-                loaded = read_json(path, "run manifest")
-                old = loaded if isinstance(loaded, dict) else {}
-        runs = old.get("invocations")
-        rounds = old.get("rounds")
-        self.runs: list[Any] = runs if isinstance(runs, list) else []
-        self.rounds: dict[str, Any] = rounds if isinstance(rounds, dict) else {}
-        self.data: dict[str, Any] = {
-            "format": "perimeter-defense/dagger-manifest-v1",
-            "recipe": config.to_json(),
-            "rounds": self.rounds,
-            "invocations": self.runs,
-        }
-        self.config = config
-        self.cpu: dict[str, float] = {}
-        self.invocation: dict[str, Any] = {
-            "command": command,
-            "commit": _commit(),
-            "python": platform.python_version(),
-            "torch": torch.__version__,
-            "numpy": np.__version__,
-            "platform": sys.platform,
-            "cpu_seconds": self.cpu,
-        }
-        self.runs.append(self.invocation)
-
-    def round_done(self, r: int, states: dict[int, int], cpu0: float) -> None:
-        self.cpu[str(r)] = round(time.process_time() - cpu0, 1)
-        self.rounds[str(r)] = {
-            str(n): {
-                "games": games,
-                "first_seed": game_seed(self.config, r, n),
-                "states": int(states.get(n, 0)),
-                "record_every": self.config.every(n),
-            }
-            for n, games, *_ in self.config.sizes
-        }
-        _write_durably(self.path, _json_bytes(self.data))
-
-
-def _commit() -> str | None:
-    """The git commit of the code, when it runs from a checkout (None otherwise)."""
-    import subprocess
-
-    here = Path(__file__).resolve().parent
-    try:
-        out = subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=10
-        )
-    except (OSError, subprocess.SubprocessError):
-        return None
-    if out.returncode != 0:
-        return None
-    dirty = subprocess.run(
-        ["git", "status", "--porcelain", "--untracked-files=no"],
-        cwd=here,
-        capture_output=True,
-        text=True,
-        timeout=10,
-    )
-    return out.stdout.strip() + ("+modified" if dirty.stdout.strip() else "")
 
 
 def _collect_round(config: DaggerConfig, out: Path, r: int) -> dict[int, dict[str, np.ndarray]]:
     """The states of round ``r``: the expert's games (r = 0) or the previous network's."""
     new = {}
     for n, games, *_ in config.sizes:
-        seed = game_seed(config, r, n)
+        seed = config.game_seed(r, n)
         if r == 0:
             policy: Policy = ExpertPolicy()
             replan = EXPERT_REPLAN_EVERY

@@ -18,6 +18,8 @@ from perimeter_defense.sim.rules import Rules
 if TYPE_CHECKING:
     from perimeter_defense.learn.coordination import CoordConfig
 
+#: Seeds of the recorded games start here, far from the evaluation seeds (0.., 10000..).
+TRAIN_SEED_BASE = 1_000_000
 #: Largest team size and number of games per round one entry of ``sizes`` may ask for: a
 #: round keeps every state of its games in memory.
 MAX_TEAM_SIZE = 10_000
@@ -140,6 +142,10 @@ class DaggerConfig:
             raise PerimeterDefenseError(
                 f"lengths must be one of {', '.join(LENGTHS)}; got {self.lengths!r}"
             )
+
+    def game_seed(self, r: int, n: int) -> int:
+        """Seed of the first game of team size ``n`` in round ``r`` (game ``k``: seed + k)."""
+        return TRAIN_SEED_BASE + 10_000 * r + 100 * n + self.seed * 1_000_000
 
     def every(self, n: int) -> int:
         """Steps between two kept states at team size ``n``."""
