@@ -12,7 +12,7 @@ cheap and pulls in numpy, numba and the rest only when a name is needed.
 # no imports at module level: this file runs first on every import, Ctrl-C guard included
 TYPE_CHECKING = False
 
-__version__ = "0.2.0"
+__version__ = "0.3.0"
 
 #: Public name -> module that defines it.
 _EXPORTS = {
