@@ -20,11 +20,12 @@ from perimeter_defense.learn.features import (
     NOT_A_CANDIDATE,
     PAYOFF_CLIP,
     expert_slots,
+    perceive_as,
 )
 from perimeter_defense.policies.expert import expert_assignment, nearest_heading_slots
 from perimeter_defense.sim.game import Game
 from perimeter_defense.sim.geometry import dome_to_cartesian, wrap_angle
-from perimeter_defense.sim.perception import Observation, observe, perceived
+from perimeter_defense.sim.perception import Observation, perceived
 from perimeter_defense.sim.solver import solve_pairs
 
 if TYPE_CHECKING:
@@ -108,17 +109,9 @@ def coord_inputs(
     if lengths not in LENGTHS:
         raise PerimeterDefenseError(f"lengths must be one of {', '.join(LENGTHS)}; got {lengths!r}")
     perception = game.perception_config
-    if n_candidates is None or n_candidates == perception.n_intruder_features:
-        obs = game.observation()
-    else:
-        obs = observe(
-            game.defenders,
-            game.intruders,
-            game.radius,
-            game.defender_alive,
-            game.intruder_alive,
-            replace(perception, n_intruder_features=n_candidates),
-        )
+    if n_candidates is not None:
+        perception = replace(perception, n_intruder_features=n_candidates)
+    obs = perceive_as(game, perception)
     r = game.radius
     b, n, f = obs.candidates.shape
     # each defender solves its own candidate pairs on board: payoff p* and breaching azimuth

@@ -28,7 +28,8 @@ from typing import Any
 import numpy as np
 
 from perimeter_defense.errors import PerimeterDefenseError
-from perimeter_defense.sim.perception import Observation
+from perimeter_defense.sim.game import Game
+from perimeter_defense.sim.perception import Observation, PerceptionConfig, observe
 from perimeter_defense.sim.solver import solve_pairs
 
 #: Status of a defender in a demonstration.
@@ -262,3 +263,19 @@ def shift_from_neighbours(neighbour_index: np.ndarray, neighbour_mask: np.ndarra
     degree = adjacency.sum(-1)
     inv_sqrt = np.where(degree > 0, 1.0 / np.sqrt(np.maximum(degree, 1e-12)), 0.0)
     return (inv_sqrt[:, :, None] * adjacency * inv_sqrt[:, None, :]).astype(np.float32)
+
+
+def perceive_as(game: Game, perception: PerceptionConfig) -> Observation:
+    """What the defenders of ``game`` perceive under ``perception`` (a network's own counts
+    and range): the game's cached observation when that is the game's perception, else a
+    fresh one."""
+    if perception == game.perception_config:
+        return game.observation()
+    return observe(
+        game.defenders,
+        game.intruders,
+        game.radius,
+        game.defender_alive,
+        game.intruder_alive,
+        perception,
+    )

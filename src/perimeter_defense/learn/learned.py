@@ -25,13 +25,14 @@ from perimeter_defense.learn.features import (
     LearningInputs,
     learning_inputs,
     local_candidate_payoffs,
+    perceive_as,
 )
 from perimeter_defense.learn.models import shift_tensor
 from perimeter_defense.learn.paths import default_checkpoint
 from perimeter_defense.policies.base import Policy
 from perimeter_defense.policies.negotiation import resolve_conflicts
 from perimeter_defense.sim.game import Game
-from perimeter_defense.sim.perception import Observation, PerceptionConfig, observe
+from perimeter_defense.sim.perception import Observation, PerceptionConfig
 from perimeter_defense.sim.scenarios import sample_scenario
 
 #: How a defender's choice is restricted by its candidates' payoffs: ``prefer`` the ones it
@@ -177,18 +178,7 @@ class LearnedPolicy(Policy):
     def inputs(self, game: Game) -> tuple[Observation, LearningInputs, np.ndarray | None]:
         """The policy's own perception of ``game``, the network inputs and the candidates'
         payoffs over ``R`` (``None`` without the payoff feature)."""
-        perception = self._perception(game)
-        if perception == game.perception_config:
-            obs = game.observation()
-        else:
-            obs = observe(
-                game.defenders,
-                game.intruders,
-                game.radius,
-                game.defender_alive,
-                game.intruder_alive,
-                perception,
-            )
+        obs = perceive_as(game, self._perception(game))
         slot_p = None
         if self.features.payoff_feature:  # each defender solves its own F_A pairs
             slot_p = local_candidate_payoffs(
