@@ -121,3 +121,15 @@ def test_bad_model_config_is_an_error():
         ModelConfig(hops=-1)
     cfg = ModelConfig(hops=2)
     assert ModelConfig.from_dict(cfg.to_dict()) == cfg
+
+
+def test_the_counted_weights_are_the_built_ones_and_bounded():
+    from perimeter_defense.learn.models import MAX_LAYERS, MAX_PARAMETERS
+
+    for config in (ModelConfig(), ModelConfig(kind="mlp", mlp_hidden=(5, 7, 9), hops=2)):
+        built = sum(p.numel() for p in build_model(config).parameters())
+        assert config.parameter_count == built
+    with pytest.raises(PerimeterDefenseError, match=f"at most {MAX_LAYERS} layers"):
+        ModelConfig(filter_channels=(8,) * (MAX_LAYERS + 1))
+    with pytest.raises(PerimeterDefenseError, match=f"over the limit of {MAX_PARAMETERS:,}"):
+        ModelConfig(mlp_hidden=(4096,) * 3)

@@ -4,19 +4,22 @@ They are read back with ``torch.load(weights_only=True)``, so loading one never 
 arbitrary objects, and checked against the configuration they carry before any use. A
 checkpoint is a zip archive; the sizes its members declare are checked before torch
 decompresses or allocates anything (:data:`MAX_CHECKPOINT_MEMBER_BYTES` in all), so a small
-file cannot expand into gigabytes.
+file cannot expand into gigabytes; once loaded, no tensor may claim more elements than its
+storage holds (:func:`check_tensor_sizes`), and the weights are checked against the shapes
+their configuration gives before the network is built (:func:`check_state_tensors`).
 """
 
 from __future__ import annotations
 
 import io
 import os
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import torch
 
 from perimeter_defense.errors import PerimeterDefenseError
-from perimeter_defense.io import atomic_path, check_archive, read_input_bytes
+from perimeter_defense.io import atomic_path, check_archive, read_input_bytes, shorten
 from perimeter_defense.learn.features import FeatureConfig, input_dim
 from perimeter_defense.learn.models import DecisionNetwork, ModelConfig, build_model
 from perimeter_defense.sim.perception import PerceptionConfig
@@ -61,6 +64,7 @@ def read_checkpoint_file(path: Path, expected_format: str) -> dict:
         raise PerimeterDefenseError(
             f"checkpoint {str(path)!r} is corrupt or not a torch file: {type(exc).__name__}"
         ) from None
+    check_tensor_sizes(data, f"checkpoint {str(path)!r}")
     if not isinstance(data, dict) or data.get("format") != expected_format:
         policy = checkpoint_policy(data)
         if policy is not None:
@@ -72,6 +76,88 @@ def read_checkpoint_file(path: Path, expected_format: str) -> dict:
             f"{str(path)!r} is not a perimeter-defense checkpoint ({expected_format})"
         )
     return data
+
+
+def _tensors(data: object) -> Iterator[tuple[str, torch.Tensor]]:
+    """Every tensor in the dictionaries and lists of a loaded checkpoint, with its key path
+    (walked without recursion: a small pickle can nest lists thousands deep)."""
+    stack: list[tuple[str, object]] = [("", data)]
+    while stack:
+        name, value = stack.pop()
+        if isinstance(value, torch.Tensor):
+            yield name, value
+        elif isinstance(value, dict):
+            stack.extend((f"{name}.{key}" if name else str(key), v) for key, v in value.items())
+        elif isinstance(value, (list, tuple)):
+            stack.extend((f"{name}[{k}]", v) for k, v in enumerate(value))
+
+
+def check_tensor_sizes(data: object, where: str) -> None:
+    """Raise unless every tensor of a loaded checkpoint is a plain CPU tensor whose elements
+    its storage holds, and all of them together fit :data:`MAX_CHECKPOINT_MEMBER_BYTES`.
+
+    A tensor saved as ``torch.zeros(1).expand(2**30)`` loads from 4 bytes of storage and reads
+    as a billion elements: any scan of it (the finiteness check) or copy (into a network)
+    would then allocate gigabytes, so it is refused from its sizes alone.
+    """
+    total = 0
+    for name, tensor in _tensors(data):
+        if tensor.layout != torch.strided or tensor.device.type != "cpu":
+            raise PerimeterDefenseError(
+                f"{where}: tensor {shorten(name)!r} is {tensor.layout} on {tensor.device};"
+                " a checkpoint holds dense CPU tensors"
+            )
+        span = tensor.numel() * tensor.element_size()
+        stored = tensor.untyped_storage().nbytes()
+        if span > stored:
+            raise PerimeterDefenseError(
+                f"{where}: tensor {shorten(name)!r} of shape {list(tensor.shape)[:8]} reads"
+                f" {span:,} bytes from a storage of {stored:,} (an expanded or overlapping"
+                " view); a checkpoint's tensors hold their own elements"
+            )
+        total += span
+        if total > MAX_CHECKPOINT_MEMBER_BYTES:
+            raise PerimeterDefenseError(
+                f"{where}: its tensors span more than {MAX_CHECKPOINT_MEMBER_BYTES:,} bytes"
+                " together (views of one storage count each time)"
+            )
+
+
+def check_state_tensors(
+    state: object, where: str, network: Callable[[], torch.nn.Module] | None = None
+) -> dict[str, torch.Tensor]:
+    """``state`` if it maps names to finite tensors and, given ``network`` (what builds the
+    network of the checkpoint's configuration), to exactly the names and shapes of its
+    weights; else an error naming the first one that differs.
+
+    ``network`` is called on the meta device, so the shapes are compared before any weight is
+    allocated: a configuration asking for a huge network is refused at no cost when its
+    weights (bounded by the file) do not fill it.
+    """
+    if not isinstance(state, dict) or not all(
+        isinstance(k, str) and isinstance(v, torch.Tensor) for k, v in state.items()
+    ):
+        raise PerimeterDefenseError(f"{where} must map names to tensors")
+    if network is not None:
+        with torch.device("meta"):
+            expected = {k: list(v.shape) for k, v in network().state_dict().items()}
+        missing = [k for k in expected if k not in state]
+        extra = [k for k in state if k not in expected]
+        if missing or extra:
+            which = f"lacks {missing[0]!r}" if missing else f"has no use for {extra[0]!r}"
+            raise PerimeterDefenseError(
+                f"{where} {shorten(which)} ({len(missing)} missing, {len(extra)} extra weights)"
+            )
+        for key, shape in expected.items():
+            if list(state[key].shape) != shape:
+                raise PerimeterDefenseError(
+                    f"{where} weight {key!r} has shape {list(state[key].shape)[:8]}; its"
+                    f" configuration gives {shape}"
+                )
+    bad = [k for k, v in state.items() if v.is_floating_point() and not torch.isfinite(v).all()]
+    if bad:
+        raise PerimeterDefenseError(f"weights {', '.join(map(shorten, bad[:3]))} are not finite")
+    return state
 
 
 #: Format of the coordination networks (``gnn``, ``mlp``) of
@@ -119,14 +205,9 @@ def load_checkpoint(path: str | os.PathLike) -> tuple[DecisionNetwork, dict]:
         features = FeatureConfig(**data["feature_config"])
         perception = PerceptionConfig(**data["perception"])
         check_agreement(model_config, features, perception)
-        state = data["state_dict"]
-        if not isinstance(state, dict) or not all(
-            isinstance(v, torch.Tensor) for v in state.values()
-        ):
-            raise PerimeterDefenseError("state_dict must map names to tensors")
-        bad = [k for k, v in state.items() if v.is_floating_point() and not torch.isfinite(v).all()]
-        if bad:
-            raise PerimeterDefenseError(f"weights {', '.join(bad[:3])} are not finite")
+        state = check_state_tensors(
+            data["state_dict"], "state_dict", lambda: build_model(model_config)
+        )
         model = build_model(model_config)
         model.load_state_dict(state)
     except (KeyError, TypeError, ValueError, RuntimeError, PerimeterDefenseError) as exc:

@@ -28,6 +28,12 @@ MAX_HOPS = 16
 MAX_WIDTH = 4096
 MAX_INPUT_DIM = 100_000
 MAX_CANDIDATES = 1024
+#: Most layers of the per-defender MLP and of the graph filters (the paper's have 2 each):
+#: every layer is a module, and 100,000 tiny ones take half a minute to build.
+MAX_LAYERS = 64
+#: Most weights of one network (64 MiB of float32; the shipped gnn-paper holds 20 thousand):
+#: within the widths above, 25 layers of 4096 would take 1.7 GB before any check of the weights.
+MAX_PARAMETERS = 1 << 24
 
 
 @dataclass(frozen=True)
@@ -56,6 +62,10 @@ class ModelConfig:
             raise PerimeterDefenseError(f"hops must lie in [0, {MAX_HOPS}]; got {self.hops!r}")
         for name in ("mlp_hidden", "filter_channels"):
             widths = getattr(self, name)
+            if len(widths) > MAX_LAYERS:
+                raise PerimeterDefenseError(
+                    f"{name} may list at most {MAX_LAYERS} layers; got {len(widths):,}"
+                )
             if not all(isinstance(w, int) and 1 <= w <= MAX_WIDTH for w in widths):
                 raise PerimeterDefenseError(
                     f"{name} must hold widths in [1, {MAX_WIDTH}]; got {list(widths)[:8]!r}"
@@ -70,6 +80,23 @@ class ModelConfig:
                 f"input_dim and n_candidates must be positive; got {self.input_dim}, "
                 f"{self.n_candidates}"
             )
+        if self.parameter_count > MAX_PARAMETERS:
+            raise PerimeterDefenseError(
+                f"the network would hold {self.parameter_count:,} weights, over the limit of"
+                f" {MAX_PARAMETERS:,}; narrow mlp_hidden or filter_channels"
+            )
+
+    @property
+    def parameter_count(self) -> int:
+        """Weights of the network this configuration builds (counted, nothing allocated)."""
+        total, width = 0, self.input_dim
+        for h in self.mlp_hidden:
+            total += width * h + h
+            width = h
+        for c in self.filter_channels:
+            total += (self.effective_hops + 1) * width * c + c
+            width = c
+        return total + width * self.n_candidates + self.n_candidates
 
     @property
     def effective_hops(self) -> int:
