@@ -276,7 +276,11 @@ def dagger_sizes(text: str) -> tuple[tuple[int, ...], ...]:
 
 def add_dagger(sub: argparse._SubParsersAction) -> None:
     from perimeter_defense.learn.coordination_inputs import EXPERT_SEES, LENGTHS
-    from perimeter_defense.learn.dagger_config import DaggerConfig, format_sizes
+    from perimeter_defense.learn.dagger_config import (
+        VALIDATION_SPLITS,
+        DaggerConfig,
+        format_sizes,
+    )
 
     d = DaggerConfig()
     p = sub.add_parser(
@@ -387,6 +391,40 @@ def add_dagger(sub: argparse._SubParsersAction) -> None:
         action="store_false",
         help="no communication: the mlp policy's network (default: messages)",
     )
+    net.add_argument(
+        "--wide-view",
+        action="store_true",
+        help="give the network the wide view, a histogram of every intruder each defender"
+        " senses around the perimeter, beside its candidates (default: candidates only)",
+    )
+    net.add_argument(
+        "--defender-rounds",
+        type=non_negative_int,
+        default=d.defender_rounds,
+        help="rounds of learned defender-to-defender messages on every edge, each one hop"
+        f" (default: {d.defender_rounds})",
+    )
+    net.add_argument(
+        "--label-temperature",
+        type=finite_float,
+        default=d.label_temperature,
+        metavar="METRES",
+        help="soft heading labels: softmax of minus each candidate's breaching-point distance"
+        f" to the expert target's over this temperature (default: {d.label_temperature}, hard)",
+    )
+    net.add_argument(
+        "--aim-weight",
+        type=finite_float,
+        default=d.aim_weight,
+        help="weight of the regression of the arc to the expert target's breaching point"
+        f" (default: {d.aim_weight}, none)",
+    )
+    net.add_argument(
+        "--validation",
+        default=d.validation,
+        choices=VALIDATION_SPLITS,
+        help=f"hold out random states or whole games for validation (default: {d.validation})",
+    )
     p.add_argument("--seed", type=non_negative_int, default=d.seed, help="seed (default: 0)")
     p.add_argument(
         "--expert-sees",
@@ -483,6 +521,11 @@ def dagger_config(args: argparse.Namespace):
         breaching_feature=args.breaching_feature,
         rollout_replan_every=args.rollout_replan_every,
         rules=build_rules(args),
+        wide_view=args.wide_view,
+        defender_rounds=args.defender_rounds,
+        label_temperature=args.label_temperature,
+        aim_weight=args.aim_weight,
+        validation=args.validation,
     )
 
 

@@ -50,6 +50,7 @@ from perimeter_defense.learn.coordination_inputs import (
 )
 from perimeter_defense.learn.models import MAX_CANDIDATES, MAX_HOPS, MAX_WIDTH
 from perimeter_defense.learn.paths import default_checkpoint
+from perimeter_defense.learn.wide_view import WIDE_CHANNELS
 from perimeter_defense.policies.base import Policy
 from perimeter_defense.sim.game import Game
 from perimeter_defense.sim.perception import Observation
@@ -85,6 +86,13 @@ class CoordConfig:
     """Units of the input lengths: ``metres`` or ``radius`` (over R, release 0.2.0's)."""
     breaching_feature: bool = True
     """Describe each candidate also by its pair's breaching point (release 0.2.0's: no)."""
+    wide: bool = False
+    """Read the wide view of everything the defender senses (:mod:`.wide_view`)."""
+    defender_rounds: int = 0
+    """Rounds of defender-to-defender messages on every edge before the candidate rounds
+    (each one hop; 0: messages only between matched candidate slots, release 0.3.0's)."""
+    aim_head: bool = False
+    """A regression head for the arc to the expert target's breaching point (training only)."""
 
     def __post_init__(self) -> None:
         for name, value, top in (
@@ -92,8 +100,10 @@ class CoordConfig:
             ("hidden", self.hidden, MAX_WIDTH),
             ("message", self.message, MAX_WIDTH),
             ("rounds", self.rounds, MAX_HOPS),
+            ("defender_rounds", self.defender_rounds, MAX_HOPS),
         ):
-            if not isinstance(value, int) or not (0 if name == "rounds" else 1) <= value <= top:
+            low = 0 if name in ("rounds", "defender_rounds") else 1
+            if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= top:
                 raise PerimeterDefenseError(
                     f"{name} must lie within bounds (<= {top}); got {value!r}"
                 )
@@ -113,8 +123,10 @@ def _mlp(i: int, h: int, o: int) -> nn.Sequential:
 
 
 class CoordinationNetwork(nn.Module):
-    """Per-candidate encoder, ``rounds`` of position-matched message passing, read-out of
-    ``F + 1`` logits (the candidates, then hold)."""
+    """Per-candidate encoder, optionally a defender state (the wide view and
+    ``defender_rounds`` of messages between neighbouring defenders) read into every candidate,
+    ``rounds`` of position-matched message passing, read-out of ``F + 1`` logits (the
+    candidates, then hold)."""
 
     def __init__(self, config: CoordConfig) -> None:
         super().__init__()
@@ -127,36 +139,99 @@ class CoordinationNetwork(nn.Module):
         self.update = nn.ModuleList(_mlp(2 * h + d + 1, h, h) for _ in range(config.rounds))
         self.readout = nn.Linear(h, 1)
         self.hold = _mlp(h, h, 1)
+        if config.wide:
+            self.wide_encoder = _mlp(WIDE_CHANNELS, h, h)
+        k = config.defender_rounds
+        # defender messages: the sender's state and where it sits in the receiver's frame
+        self.defender_send = nn.ModuleList(_mlp(h + 4, h, d) for _ in range(k))
+        self.defender_update = nn.ModuleList(_mlp(h + d + 1, h, h) for _ in range(k))
+        if self.has_state:
+            self.joint = _mlp(2 * h, h, h)
+        if config.aim_head:
+            self.aim = _mlp(h, h, 1)
 
-    def _context(self, z: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-        """Defender-level summary of its candidates (masked max and mean), ``(T, h)``."""
+    @property
+    def has_state(self) -> bool:
+        """Whether the network keeps a defender state beside its candidates."""
+        return self.config.wide or self.config.defender_rounds > 0
+
+    def _context(
+        self, z: torch.Tensor, mask: torch.Tensor, state: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """Defender-level summary of its candidates (masked max and mean), plus the defender
+        state where there is one, ``(T, h)``."""
         mf = mask.unsqueeze(-1).to(z.dtype)
         zmax = z.masked_fill(~mask.unsqueeze(-1), -1e4).amax(1)
         zmax = torch.where(mask.any(1, keepdim=True), zmax, torch.zeros_like(zmax))
         zmean = (z * mf).sum(1) / mf.sum(1).clamp_min(1.0)
-        return self.pool(torch.cat([zmax, zmean], -1))
+        out = self.pool(torch.cat([zmax, zmean], -1))
+        return out if state is None else out + state
+
+    def _defender_state(
+        self,
+        z: torch.Tensor,
+        cmask: torch.Tensor,
+        wide: torch.Tensor | None,
+        geo: torch.Tensor,
+        src: torch.Tensor,
+        dst: torch.Tensor,
+    ) -> tuple[torch.Tensor, torch.Tensor] | tuple[None, torch.Tensor]:
+        """The defender state ``(T, h)`` and the candidates ``z`` that have read it.
+
+        The state starts from the defender's candidates and its wide view, then takes
+        ``defender_rounds`` of messages from every neighbour (summed; one hop each), so what
+        a defender senses and where its neighbours stand spread beyond the shared slots.
+        """
+        if not self.has_state:
+            return None, z
+        cfg = self.config
+        mf = cmask.unsqueeze(-1).to(z.dtype)
+        state = self._context(z, cmask)
+        if cfg.wide:
+            if wide is None:
+                raise PerimeterDefenseError("this network reads the wide view; none was given")
+            state = state + self.wide_encoder(wide)
+        t = state.shape[0]
+        degree = torch.zeros(t, 1, dtype=z.dtype).index_add_(
+            0, dst, torch.ones(dst.shape[0], 1, dtype=z.dtype)
+        )
+        for r in range(cfg.defender_rounds):
+            msg = self.defender_send[r](torch.cat([state[src], geo], -1))
+            inbox = torch.zeros(t, msg.shape[-1], dtype=msg.dtype).index_add_(0, dst, msg)
+            state = state + self.defender_update[r](torch.cat([state, inbox, degree], -1))
+        h = z.shape[-1]
+        z = z + self.joint(torch.cat([z, state.unsqueeze(1).expand(-1, z.shape[1], h)], -1)) * mf
+        return state, z
 
     def _logits(self, z: torch.Tensor, ctx: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         cand = self.readout(z).squeeze(-1).masked_fill(~mask, -1e4)
         return torch.cat([cand, self.hold(ctx)], -1)
 
-    def _matches(self, cmask, cpos, rot, dxyz, src, dst):
-        """Per-edge geometry ``(E, 4)`` and the matched triples ``(edge, a, b)``, ``(P,)`` each,
-        with their kernel weights ``(P, 1)``."""
-        sigma = self.config.sigma
-        # per-edge geometry, in the receiver's frame: sender offset over r_c (x, y, z, |.|)
+    @staticmethod
+    def _edge_geometry(rot, dxyz, src, dst) -> torch.Tensor:
+        """Per-edge geometry ``(E, 4)``, in the receiver's frame: the sender's offset over
+        ``r_c`` (x, y, z, its norm)."""
         off = dxyz[src] - dxyz[dst]
         c, s = rot[dst, 0], rot[dst, 1]
         ox = c * off[:, 0] + s * off[:, 1]
         oy = -s * off[:, 0] + c * off[:, 1]
-        geo = torch.stack([ox, oy, off[:, 2], off.norm(dim=-1)], -1)
+        return torch.stack([ox, oy, off[:, 2], off.norm(dim=-1)], -1)
+
+    def _matches(self, cmask, cpos, geo, src, dst):
+        """The matched triples ``(edge, a, b)``, ``(P,)`` each, with their kernel weights
+        ``(P, 1)``."""
+        sigma = self.config.sigma
         # position match of every receiver candidate a with every sender candidate b: only the
         # triples (edge, a, b) where both hold (about) the same intruder carry a message
         diff2 = (cpos[dst].unsqueeze(2) - cpos[src].unsqueeze(1)).pow(2).sum(-1)  # (E, F, F)
         near = (diff2 < (6 * sigma) ** 2) & cmask[dst].unsqueeze(2) & cmask[src].unsqueeze(1)
         pe, pa, pb = torch.nonzero(near, as_tuple=True)
         ph = torch.exp(-diff2[pe, pa, pb] / (2 * sigma**2)).unsqueeze(-1)
-        return geo, pe, pa, pb, ph
+        return pe, pa, pb, ph
+
+    def aim_of(self, ctx: torch.Tensor) -> torch.Tensor:
+        """``(T,)`` the predicted arc to the expert target's breaching point (metres)."""
+        return self.aim(ctx).squeeze(-1)
 
     def forward(
         self,
@@ -167,18 +242,28 @@ class CoordinationNetwork(nn.Module):
         dxyz: torch.Tensor,
         src: torch.Tensor,
         dst: torch.Tensor,
+        wide: torch.Tensor | None = None,
         all_rounds: bool = False,
-    ) -> torch.Tensor | list[torch.Tensor]:
+        with_aim: bool = False,
+    ):
+        """The logits ``(T, F + 1)`` (``all_rounds``: a list, one per round, the last one's
+        last); ``with_aim``: a pair, with :meth:`aim_of` of the last context."""
+        out, ctx = self._forward(cand, cmask, cpos, rot, dxyz, src, dst, wide, all_rounds)
+        return (out, self.aim_of(ctx)) if with_aim else out
+
+    def _forward(self, cand, cmask, cpos, rot, dxyz, src, dst, wide, all_rounds):
         cfg = self.config
         mf = cmask.unsqueeze(-1).to(cand.dtype)
         z = self.encoder(torch.cat([cand, mf], -1)) * mf
-        ctx = self._context(z, cmask)
+        geo = self._edge_geometry(rot, dxyz, src, dst)
+        state, z = self._defender_state(z, cmask, wide, geo, src, dst)
+        ctx = self._context(z, cmask, state)
         logits = self._logits(z, ctx, cmask)
         outs = [logits]
         if not cfg.use_messages:
-            return outs if all_rounds else logits
+            return (outs if all_rounds else logits), ctx
         t, f = cmask.shape
-        geo, pe, pa, pb, ph = self._matches(cmask, cpos, rot, dxyz, src, dst)
+        pe, pa, pb, ph = self._matches(cmask, cpos, geo, src, dst)
         pgeo = geo[pe]
         slot = dst[pe] * f + pa  # receiver candidate, flat
         srow = src[pe] * f + pb  # sender candidate, flat
@@ -207,10 +292,10 @@ class CoordinationNetwork(nn.Module):
                 )
                 * mf
             )
-            ctx = self._context(z, cmask)
+            ctx = self._context(z, cmask, state)
             logits = self._logits(z, ctx, cmask)
             outs.append(logits)
-        return outs if all_rounds else logits
+        return (outs if all_rounds else logits), ctx
 
     @torch.inference_mode()
     def decide(
@@ -222,6 +307,7 @@ class CoordinationNetwork(nn.Module):
         dxyz: torch.Tensor,
         src: torch.Tensor,
         dst: torch.Tensor,
+        wide: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """The last round's logits of :meth:`forward`, computed for inference only.
 
@@ -238,11 +324,13 @@ class CoordinationNetwork(nn.Module):
         t, f = cmask.shape
         mf = cmask.unsqueeze(-1).to(cand.dtype)
         z = self.encoder(torch.cat([cand, mf], -1)) * mf
-        ctx = self._context(z, cmask)
+        geo = self._edge_geometry(rot, dxyz, src, dst)
+        state, z = self._defender_state(z, cmask, wide, geo, src, dst)
+        ctx = self._context(z, cmask, state)
         logits = self._logits(z, ctx, cmask)
         if not cfg.use_messages or cfg.rounds == 0:
             return logits
-        geo, pe, pa, pb, ph = self._matches(cmask, cpos, rot, dxyz, src, dst)
+        pe, pa, pb, ph = self._matches(cmask, cpos, geo, src, dst)
         slot = dst[pe] * f + pa
         srow = src[pe] * f + pb
         count = torch.zeros(t * f, 1, dtype=cand.dtype).index_add_(0, slot, ph)
@@ -284,7 +372,7 @@ class CoordinationNetwork(nn.Module):
                 + update0.bias
             )
             z = z + update2(torch.relu(pre)) * mf
-            ctx = self._context(z, cmask)
+            ctx = self._context(z, cmask, state)
             logits = self._logits(z, ctx, cmask)
         return logits
 
@@ -398,7 +486,7 @@ class CoordinationPolicy(Policy):
     def logits(self, game: Game) -> tuple[np.ndarray, Observation, CoordInputs]:
         cfg = self.model.config
         inputs, obs = coord_inputs(
-            game, self.previous, cfg.n_candidates, cfg.lengths, cfg.breaching_feature
+            game, self.previous, cfg.n_candidates, cfg.lengths, cfg.breaching_feature, cfg.wide
         )
         out = self.model.decide(**inputs.torch())
         return out.numpy(), obs, inputs
@@ -407,7 +495,7 @@ class CoordinationPolicy(Policy):
         """A call of the network alone on this game's inputs (for timing)."""
         cfg = self.model.config
         inputs, _ = coord_inputs(
-            game, self.previous, cfg.n_candidates, cfg.lengths, cfg.breaching_feature
+            game, self.previous, cfg.n_candidates, cfg.lengths, cfg.breaching_feature, cfg.wide
         )
         tensors = inputs.torch()
 

@@ -22,7 +22,8 @@ from perimeter_defense.learn.features import (
     expert_slots,
     perceive_as,
 )
-from perimeter_defense.policies.expert import expert_assignment, nearest_heading_slots
+from perimeter_defense.learn.wide_view import WIDE_CHANNELS, wide_view
+from perimeter_defense.policies.expert import expert_assignment, heading_geometry
 from perimeter_defense.sim.game import Game
 from perimeter_defense.sim.geometry import dome_to_cartesian, wrap_angle
 from perimeter_defense.sim.perception import Observation, perceived
@@ -61,7 +62,8 @@ class CoordInputs:
 
     Shapes: cand ``(T, F, C)``, cmask ``(T, F)`` bool, cpos ``(T, F, 2)`` (ground position over
     ``R``, world frame), rot ``(T, 2)`` (cos, sin of own azimuth), dxyz ``(T, 3)`` (own position
-    over ``r_c``), src/dst ``(E,)`` int64.
+    over ``r_c``), src/dst ``(E,)`` int64; wide ``(T, WIDE_CHANNELS)`` (:mod:`.wide_view`)
+    or None.
     """
 
     cand: np.ndarray
@@ -71,11 +73,16 @@ class CoordInputs:
     dxyz: np.ndarray
     src: np.ndarray
     dst: np.ndarray
+    wide: np.ndarray | None = None
 
     def torch(self) -> dict[str, torch.Tensor]:
         import torch
 
-        return {k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in asdict(self).items()}
+        return {
+            k: torch.from_numpy(np.ascontiguousarray(v))
+            for k, v in asdict(self).items()
+            if v is not None
+        }
 
 
 def edges_from_neighbours(
@@ -99,13 +106,15 @@ def coord_inputs(
     n_candidates: int | None = None,
     lengths: str = "metres",
     breaching: bool = True,
+    wide: bool = False,
 ) -> tuple[CoordInputs, Observation]:
     """Inputs of every defender of ``game`` (``previous``: ``(B, N)`` last targets or None).
 
     ``n_candidates``: the ``N_A^f`` the network was trained with, when the game perceives
     another number. ``lengths``: one of ``LENGTHS``. ``breaching``: add the breaching-point
-    channel (:data:`BREACHING_CHANNELS` in all). Returns the inputs and the observation (for
-    the candidates' indices)."""
+    channel (:data:`BREACHING_CHANNELS` in all). ``wide``: add the wide view of everything
+    each defender senses (:func:`~perimeter_defense.learn.wide_view.wide_view`). Returns the
+    inputs and the observation (for the candidates' indices)."""
     if lengths not in LENGTHS:
         raise PerimeterDefenseError(f"lengths must be one of {', '.join(LENGTHS)}; got {lengths!r}")
     perception = game.perception_config
@@ -177,9 +186,29 @@ def coord_inputs(
             dxyz.reshape(t, 3).astype(np.float32),
             src,
             dst,
+            wide_view(game, obs).reshape(t, WIDE_CHANNELS) if wide else None,
         ),
         obs,
     )
+
+
+#: The gap stored for "no such breaching point" (float16 holds no more than 65504).
+GAP_NONE = 60_000.0
+
+
+@dataclass
+class StateLabels:
+    """The expert's answer for every defender of a state, flat over ``T = B N`` defenders.
+
+    label ``(T,)``: a candidate slot, ``F`` for hold, ``-1`` ignored (:func:`expert_labels`);
+    gap ``(T, F)``: metres from each candidate's breaching point to the expert target's
+    (``inf`` where none), the distances soft heading labels are drawn from; arc ``(T,)``:
+    signed metres from the defender's azimuth to its target's breaching point (NaN: none).
+    """
+
+    label: np.ndarray
+    gap: np.ndarray
+    arc: np.ndarray
 
 
 def expert_labels(
@@ -206,6 +235,17 @@ def expert_labels(
     current target unless another matching with as many pairs is better by more than that
     (:func:`~perimeter_defense.policies.expert.expert_assignment`), so the labels of one game
     do not switch between near-equal matchings from one state to the next."""
+    return label_states(game, obs, sees, incumbent, keep_bonus).label
+
+
+def label_states(
+    game: Game,
+    obs,
+    sees: str = "all",
+    incumbent: np.ndarray | None = None,
+    keep_bonus: float = 0.0,
+) -> StateLabels:
+    """The labels of :func:`expert_labels` with the heading geometry beside them."""
     p = game.negative_payoffs()
     mask = perceived(obs) if sees == "candidates" else None
     targets = np.full(p.shape[:2], -1, dtype=np.int64)
@@ -220,7 +260,14 @@ def expert_labels(
     f = obs.candidates.shape[-1]
     out = np.where(status == LABELLED, label, -1).astype(np.int64)
     out = np.where(status == NO_TARGET, f, out)
+    gap, arc = heading_geometry(game, obs, targets)
     if sees == "heading":
         lost = (status == NOT_A_CANDIDATE) & obs.candidate_mask.any(-1)
-        out = np.where(lost, nearest_heading_slots(game, obs, targets), out)
-    return out.reshape(-1)
+        nearest = np.where(np.isfinite(gap).any(-1), np.argmin(gap, axis=-1), -1)
+        out = np.where(lost, nearest, out)
+    t = out.size
+    return StateLabels(
+        out.reshape(-1),
+        gap.reshape(t, f).astype(np.float32),
+        arc.reshape(t).astype(np.float32),
+    )

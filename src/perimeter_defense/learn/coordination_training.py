@@ -3,6 +3,14 @@
 The states come grouped by team size (what :func:`perimeter_defense.learn.dagger.collect`
 records); batches hold whole states of one size, about ``defenders_per_batch`` defenders each.
 The loss is the cross-entropy of the last message round plus a share of the earlier rounds'.
+
+With ``temperature > 0`` (metres) the targets are soft heading labels: a defender that should
+pursue a candidate is taught ``softmax(-gap / temperature)`` over its candidates, ``gap`` the
+distance from each candidate's breaching point to the expert target's, so candidates that
+lead the same way (a near tie that a hard label would call wrong) share the credit. With an
+``aim_weight`` the network also regresses the arc to the target's breaching point. Validation
+holds out whole games (``split="games"``) or random states of the same games (``"states"``,
+optimistic: neighbouring states of one game are nearly alike).
 """
 
 from __future__ import annotations
@@ -14,7 +22,14 @@ import numpy as np
 import torch
 
 from perimeter_defense.learn.coordination import CoordConfig, CoordinationNetwork
-from perimeter_defense.learn.coordination_inputs import edges_from_neighbours
+from perimeter_defense.learn.coordination_inputs import GAP_NONE, edges_from_neighbours
+
+#: Largest arc the aim head is asked to regress (metres; farther reads as this far).
+AIM_CLIP = 50.0
+#: Ways to hold out validation states.
+SPLITS = ("states", "games")
+#: Games a team size needs before one is held out for validation (``split="games"``).
+MIN_GAMES_TO_HOLD_OUT = 5
 
 
 def batch_tensors(g: dict[str, np.ndarray], idx: np.ndarray) -> tuple[dict, torch.Tensor]:
@@ -31,16 +46,52 @@ def batch_tensors(g: dict[str, np.ndarray], idx: np.ndarray) -> tuple[dict, torc
         "src": torch.from_numpy(src),
         "dst": torch.from_numpy(dst),
     }
+    if "wide" in g:
+        inputs["wide"] = torch.from_numpy(g["wide"][idx].reshape(t, -1))
     label = g["label"][idx].reshape(t).astype(np.int64)
     label = np.where(g["cmask"][idx].reshape(t, f).any(-1), label, -1)  # nothing to decide
     return inputs, torch.from_numpy(label)
 
 
-def split(groups: dict, val_fraction: float, seed: int) -> tuple[dict, dict]:
+def soft_targets(
+    label: torch.Tensor, gap: torch.Tensor, cmask: torch.Tensor, temperature: float
+) -> torch.Tensor:
+    """``(T, F + 1)`` target distribution of each defender: one-hot at its label, or, where
+    the label is a candidate and ``temperature > 0``, ``softmax(-gap / temperature)`` over
+    its candidates (rows with label ``-1`` are zero: ignored)."""
+    t, f = cmask.shape
+    out = torch.zeros(t, f + 1)
+    ok = label >= 0
+    out[ok, label[ok]] = 1.0
+    if temperature > 0:
+        pursue = (label >= 0) & (label < f)
+        known = cmask & (gap < GAP_NONE)
+        g = torch.where(known, gap, torch.full_like(gap, float("inf")))[pursue]
+        finite = known[pursue].any(-1)
+        soft = torch.softmax(-g[finite] / temperature, -1)
+        rows = torch.nonzero(pursue, as_tuple=True)[0][finite]
+        out[rows] = torch.cat([soft, torch.zeros(len(rows), 1)], -1)
+    return out
+
+
+def split(groups: dict, val_fraction: float, seed: int, by: str = "states") -> tuple[dict, dict]:
+    """Training and validation states of each team size: random states (``by="states"``),
+    or whole games (``"games"``, the ``game`` of each state; a size with fewer than
+    ``MIN_GAMES_TO_HOLD_OUT`` games has no validation states)."""
     rng = np.random.default_rng(seed)
     tr, va = {}, {}
     for n, g in groups.items():
         s = len(g["label"])
+        if by == "games" and "game" in g:
+            games = np.unique(g["game"])
+            if len(games) < MIN_GAMES_TO_HOLD_OUT:
+                tr[n] = g  # too few games to spare one: no validation at this size yet
+                continue
+            held = rng.permutation(games)[: max(1, int(round(len(games) * val_fraction)))]
+            hold = np.isin(g["game"], held)
+            va[n] = {key: v[hold] for key, v in g.items()}
+            tr[n] = {key: v[~hold] for key, v in g.items()}
+            continue
         perm = rng.permutation(s)
         k = int(round(s * val_fraction))
         va[n] = {key: v[perm[:k]] for key, v in g.items()}
@@ -61,19 +112,38 @@ def chunks(groups: dict, defenders_per_batch: int, rng: np.random.Generator) -> 
 
 def coordination_accuracy(model: CoordinationNetwork, groups: dict) -> dict[int, float]:
     """Agreement with the expert per team size, over the defenders that have a decision."""
+    return validation_scores(model, groups)[0]
+
+
+def validation_scores(
+    model: CoordinationNetwork, groups: dict
+) -> tuple[dict[int, float], dict[int, float]]:
+    """Per team size: agreement with the expert's label, and the heading error, the mean
+    distance (metres) from the chosen candidate's breaching point to the expert target's,
+    over the defenders told to pursue (NaN where the states carry no gaps)."""
     model.eval()
-    acc = {}
+    acc, err = {}, {}
     with torch.inference_mode():
         for n, g in groups.items():
             hit = tot = 0
+            miss, count = 0.0, 0
             for _, idx in chunks({n: g}, 4096, np.random.default_rng(0)):
                 x, y = batch_tensors(g, idx)
                 pred = model(**x).argmax(-1)
                 ok = y >= 0
                 hit += int((pred[ok] == y[ok]).sum())
                 tot += int(ok.sum())
+                if "gap" in g:
+                    f = x["cmask"].shape[1]
+                    gap = torch.from_numpy(g["gap"][idx].reshape(-1, f).astype(np.float32))
+                    pursue = ok & (y < f) & (pred < f)
+                    chosen = gap[pursue, pred[pursue]]
+                    chosen = chosen[chosen < GAP_NONE]
+                    miss += float(chosen.sum())
+                    count += int(chosen.numel())
             acc[n] = hit / max(tot, 1)
-    return acc
+            err[n] = miss / count if count else float("nan")
+    return acc, err
 
 
 def train_model(
@@ -86,18 +156,23 @@ def train_model(
     defenders_per_batch: int = 1024,
     aux_weight: float = 0.3,
     log: Callable[[str], None] | None = print,
+    temperature: float = 0.0,
+    aim_weight: float = 0.0,
+    split_by: str = "states",
 ) -> tuple[CoordinationNetwork, dict]:
     """A network trained on ``groups`` (team size -> arrays of :func:`collect`).
 
     A pure function of its arguments: the initial weights come from a generator seeded by
     ``seed`` (the global torch generator is left as it was), and the batch order too.
+    ``temperature`` (metres), ``aim_weight`` and ``split_by``: see the module's docstring.
     """
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
         model = CoordinationNetwork(config)
     if init is not None:
         model.load_state_dict(init.state_dict())
-    tr, va = split(groups, 0.1, seed)
+    tr, va = split(groups, 0.1, seed, split_by)
+    soft = temperature > 0 or aim_weight > 0
     opt = torch.optim.Adam(model.parameters(), lr=lr)
     rng = np.random.default_rng(seed)
     # every epoch has the same number of batches, so the schedule's length is known without
@@ -114,23 +189,51 @@ def train_model(
             x, y = batch_tensors(tr[n], idx)
             if not bool((y >= 0).any()):
                 continue
-            outs = model(**x, all_rounds=True)
-            ce = [torch.nn.functional.cross_entropy(o, y, ignore_index=-1) for o in outs]
-            loss = ce[-1] + aux_weight * sum(ce[:-1]) / max(len(ce) - 1, 1)
+            if soft:
+                outs, aim = model(**x, all_rounds=True, with_aim=aim_weight > 0)
+                f = x["cmask"].shape[1]
+                gap = torch.from_numpy(tr[n]["gap"][idx].reshape(-1, f).astype(np.float32))
+                q = soft_targets(y, gap, x["cmask"], temperature)
+                rows = y >= 0
+                ce = [
+                    -(q[rows] * torch.log_softmax(o[rows], -1).clamp_min(-1e4)).sum(-1).mean()
+                    for o in outs
+                ]
+                loss = ce[-1] + aux_weight * sum(ce[:-1]) / max(len(ce) - 1, 1)
+                if aim_weight > 0:
+                    arc = torch.from_numpy(tr[n]["arc"][idx].reshape(-1))
+                    has = torch.isfinite(arc)
+                    if bool(has.any()):
+                        want = arc[has].clamp(-AIM_CLIP, AIM_CLIP)
+                        loss = loss + aim_weight * torch.nn.functional.smooth_l1_loss(
+                            aim[has], want
+                        )
+            else:
+                outs = model(**x, all_rounds=True)
+                ce = [torch.nn.functional.cross_entropy(o, y, ignore_index=-1) for o in outs]
+                loss = ce[-1] + aux_weight * sum(ce[:-1]) / max(len(ce) - 1, 1)
             opt.zero_grad()
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), 5.0)
             opt.step()
             sched.step()
             losses.append(float(ce[-1].detach()))
-        acc = coordination_accuracy(model, va)
+        acc, err = validation_scores(model, va)
         mean_loss = float(np.mean(losses)) if losses else float("nan")
-        hist.append({"epoch": ep, "loss": mean_loss, "val_acc": acc})
+        row = {"epoch": ep, "loss": mean_loss, "val_acc": acc}
+        if soft:  # JSON has no NaN: a size without a pursuing defender reads null
+            row["val_heading_m"] = {n: (e if np.isfinite(e) else None) for n, e in err.items()}
+        hist.append(row)
         if log is None:
             continue
         log(
             f"  epoch {ep} loss {mean_loss:.4f} val_acc "
             + " ".join(f"N{n}:{a:.3f}" for n, a in sorted(acc.items()))
+            + (
+                " heading_m " + " ".join(f"N{n}:{e:.2f}" for n, e in sorted(err.items()))
+                if soft
+                else ""
+            )
             + f" ({time.perf_counter() - t0:.0f}s)"
         )
     model.eval()

@@ -47,21 +47,34 @@ from perimeter_defense.learn.coordination import (
     CoordinationNetwork,
     CoordinationPolicy,
     coord_inputs,
-    expert_labels,
     load_coord,
     save_coord,
 )
-from perimeter_defense.learn.coordination_inputs import candidate_channels
+from perimeter_defense.learn.coordination_inputs import (
+    GAP_NONE,
+    candidate_channels,
+    label_states,
+)
 from perimeter_defense.learn.coordination_training import train_model
 from perimeter_defense.learn.dagger_config import DaggerConfig
 from perimeter_defense.learn.dagger_manifest import MANIFEST_FILE, RunManifest
+from perimeter_defense.learn.wide_view import WIDE_CHANNELS
 from perimeter_defense.policies.base import Policy
 from perimeter_defense.policies.expert import ExpertPolicy
 from perimeter_defense.sim.game import Game
 from perimeter_defense.sim.rules import Rules
 from perimeter_defense.sim.scenarios import sample_scenario
 
-FIELDS = ("cand", "cmask", "cpos", "rot", "dxyz", "nbr", "nmask", "label")
+FIELDS = ("cand", "cmask", "cpos", "rot", "dxyz", "nbr", "nmask", "label", "gap", "arc", "game")
+#: ... and, for a network with the wide view, the wide view of every defender.
+WIDE_FIELDS = (*FIELDS, "wide")
+
+
+def round_fields(config: DaggerConfig) -> tuple[str, ...]:
+    """The arrays a round of ``config`` records per team size."""
+    return WIDE_FIELDS if config.wide_view else FIELDS
+
+
 RUN_FORMAT = "perimeter-defense/dagger-run-v1"
 CONFIG_FILE = "config.json"
 LOG_JSON = "log.json"
@@ -103,6 +116,7 @@ def collect(
     lengths: str = "metres",
     keep_bonus: float = 0.0,
     breaching: bool = True,
+    wide: bool = False,
 ) -> dict[str, np.ndarray]:
     """States of ``games`` N-vs-N games played by ``policy`` under ``rules``, one kept every
     ``record_every`` steps, each labelled by the expert (``rules``: default ``Rules()``).
@@ -110,7 +124,9 @@ def collect(
     Shapes:
         arrays with a leading state axis ``S``: cand ``(S, N, F, C)``, cmask ``(S, N, F)``,
         cpos ``(S, N, F, 2)``, rot ``(S, N, 2)``, dxyz ``(S, N, 3)``, nbr and nmask
-        ``(S, N, F_D)``, label ``(S, N)`` (a slot, ``F`` for hold, ``-1`` ignored).
+        ``(S, N, F_D)``, label ``(S, N)`` (a slot, ``F`` for hold, ``-1`` ignored), gap
+        ``(S, N, F)`` float16 and arc ``(S, N)`` (:class:`StateLabels`), game ``(S,)`` (the
+        seed of the state's game), and with ``wide`` the wide view ``(S, N, W)``.
     """
     rules = rules if rules is not None else Rules()
     game = Game(
@@ -122,17 +138,26 @@ def collect(
     prev: np.ndarray | None = None
     targets = np.full(game.defender_alive.shape, -1, dtype=np.int64)
     opponents = None
-    out: dict[str, list] = {k: [] for k in FIELDS}
+    out: dict[str, list] = {k: [] for k in (WIDE_FIELDS if wide else FIELDS)}
     replan, since, step = True, 0, 0
     while not game.done.all():
         if step % record_every == 0:
             inputs, obs = coord_inputs(
-                game, prev if use_previous else None, lengths=lengths, breaching=breaching
+                game,
+                prev if use_previous else None,
+                lengths=lengths,
+                breaching=breaching,
+                wide=wide,
             )
-            label = expert_labels(game, obs, label_sees, prev, keep_bonus).reshape(games, n)
+            labels = label_states(game, obs, label_sees, prev, keep_bonus)
+            label = labels.label.reshape(games, n)
             live = ~game.done
             f = obs.candidates.shape[-1]
             shp = (games, n)
+            if wide:
+                assert inputs.wide is not None
+                out["wide"].append(inputs.wide.reshape(*shp, -1)[live])
+            out["game"].append(seed + np.flatnonzero(live))
             for k, v in (
                 ("cand", inputs.cand.reshape(*shp, f, -1)),
                 ("cmask", inputs.cmask.reshape(*shp, f)),
@@ -142,6 +167,8 @@ def collect(
                 ("nbr", obs.neighbours.astype(np.int16)),
                 ("nmask", obs.neighbour_mask),
                 ("label", label.astype(np.int8)),
+                ("gap", np.minimum(labels.gap, GAP_NONE).reshape(*shp, f).astype(np.float16)),
+                ("arc", labels.arc.reshape(shp)),
             ):
                 out[k].append(v[live])
         if replan or since >= replan_every:
@@ -175,7 +202,7 @@ def read_round(path: Path, config: DaggerConfig) -> tuple[dict[int, dict[str, np
         PerimeterDefenseError: the file is missing, damaged or not what ``config`` records.
     """
     raw = read_input_bytes(path, "round data", MAX_ROUND_BYTES)
-    names = [f"n{pair[0]}_{k}" for pair in config.sizes for k in FIELDS]
+    names = [f"n{pair[0]}_{k}" for pair in config.sizes for k in round_fields(config)]
     arrays = npz_arrays(raw, "round data", path, MAX_ROUND_BYTES, expected=names)
     return check_round(arrays, config, path), hashlib.sha256(raw).hexdigest()
 
@@ -190,7 +217,8 @@ def check_round(
         PerimeterDefenseError: naming the first member that is missing, extra or wrong.
     """
     where = str(path)
-    expected = {f"n{pair[0]}_{k}" for pair in config.sizes for k in FIELDS}
+    names = round_fields(config)
+    expected = {f"n{pair[0]}_{k}" for pair in config.sizes for k in names}
     missing = sorted(expected - set(arrays))
     if missing:
         raise PerimeterDefenseError(f"{where!r} lacks {missing[0]} ({len(missing)} missing)")
@@ -200,7 +228,7 @@ def check_round(
     f, fd = config.n_candidates, config.rules.perception.n_defender_features
     groups: dict[int, dict[str, np.ndarray]] = {}
     for n, *_ in config.sizes:
-        g = {k: arrays[f"n{n}_{k}"] for k in FIELDS}
+        g = {k: arrays[f"n{n}_{k}"] for k in names}
         s = g["label"].shape[0] if g["label"].ndim else 0
         if s == 0:
             raise PerimeterDefenseError(f"{where!r} holds no state of team size {n}")
@@ -213,14 +241,19 @@ def check_round(
             "nbr": ((s, n, fd), np.int16),
             "nmask": ((s, n, fd), np.bool_),
             "label": ((s, n), np.int8),
+            "gap": ((s, n, f), np.float16),
+            "arc": ((s, n), np.float32),
+            "game": ((s,), np.int64),
         }
+        if config.wide_view:
+            shapes["wide"] = ((s, n, WIDE_CHANNELS), np.float32)
         for k, (shape, dtype) in shapes.items():
             if g[k].shape != shape or g[k].dtype != dtype:
                 raise PerimeterDefenseError(
                     f"{where!r}: n{n}_{k} is {g[k].dtype}{list(g[k].shape)}, "
                     f"expected {np.dtype(dtype)}{list(shape)}"
                 )
-        for k in ("cand", "cpos", "rot", "dxyz"):
+        for k in ("cand", "cpos", "rot", "dxyz", *(("wide",) if config.wide_view else ())):
             if not np.isfinite(g[k]).all():
                 raise PerimeterDefenseError(f"{where!r}: n{n}_{k} holds non-finite values")
         if ((g["label"] < -1) | (g["label"] > f)).any():
@@ -236,7 +269,7 @@ def merge(a: dict, b: dict) -> dict:
     out = {n: dict(g) for n, g in a.items()}
     for n, g in b.items():
         if n in out:
-            out[n] = {k: np.concatenate([out[n][k], g[k]]) for k in FIELDS}
+            out[n] = {k: np.concatenate([out[n][k], g[k]]) for k in g}
         else:
             out[n] = dict(g)
     return out
@@ -434,6 +467,9 @@ def _run(
                 seed=config.seed + r,
                 init=model if config.warm_start else None,
                 log=log,
+                temperature=config.label_temperature,
+                aim_weight=config.aim_weight,
+                split_by=config.validation,
             )
             meta = {
                 **want,
@@ -481,5 +517,6 @@ def _collect_round(config: DaggerConfig, out: Path, r: int) -> dict[int, dict[st
             lengths=config.lengths,
             keep_bonus=config.keep_bonus,
             breaching=config.breaching_feature,
+            wide=config.wide_view,
         )
     return new

@@ -30,6 +30,19 @@ MAX_ROUNDS = 1_000
 MAX_EPOCHS = 10_000
 #: Largest record interval of one entry of ``sizes`` (steps).
 MAX_RECORD_EVERY = 1_000_000
+#: Most rounds of defender messages (each one hop).
+MAX_DEFENDER_ROUNDS = 16
+#: Ways to hold out validation states (``coordination_training.SPLITS``).
+VALIDATION_SPLITS = ("states", "games")
+#: Fields added after release 0.3.0, with the value that means "as 0.3.0 did": a recipe
+#: records them only when set otherwise, so earlier recipes keep their checksums.
+LATER_FIELDS = {
+    "wide_view": False,
+    "defender_rounds": 0,
+    "label_temperature": 0.0,
+    "aim_weight": 0.0,
+    "validation": "states",
+}
 
 
 @dataclass(frozen=True)
@@ -92,6 +105,18 @@ class DaggerConfig:
     the rate it is played at, 10 for ``gnn``."""
     rules: Rules = Rules()
     """Game rules, perception and scenario family of the recorded games."""
+    wide_view: bool = False
+    """Give the network the wide view: a histogram of every intruder each defender senses
+    around the perimeter (:mod:`.wide_view`), beside its ten candidates."""
+    defender_rounds: int = 0
+    """Rounds of learned defender-to-defender messages on every edge (each one hop)."""
+    label_temperature: float = 0.0
+    """Soft heading labels: softmax over the candidates of minus the distance (metres) of
+    each one's breaching point to the expert target's, over this temperature (0: hard)."""
+    aim_weight: float = 0.0
+    """Weight of the regression of the arc to the expert target's breaching point (0: none)."""
+    validation: str = "states"
+    """Hold out random states (``states``) or whole games (``games``) for validation."""
 
     def __post_init__(self) -> None:
         for name in ("rounds", "seed"):
@@ -138,6 +163,27 @@ class DaggerConfig:
                 f"expert_sees must be one of {', '.join(EXPERT_SEES)}; got {self.expert_sees!r}"
             )
         check_sizes(self.sizes)
+        _check_int("defender_rounds", self.defender_rounds, 0)
+        if self.defender_rounds > MAX_DEFENDER_ROUNDS:
+            raise PerimeterDefenseError(
+                f"defender_rounds must be at most {MAX_DEFENDER_ROUNDS};"
+                f" got {self.defender_rounds!r}"
+            )
+        for name, ceiling in (("label_temperature", 100.0), ("aim_weight", 100.0)):
+            value = getattr(self, name)
+            if (
+                not isinstance(value, int | float)
+                or isinstance(value, bool)
+                or not math.isfinite(value)
+                or not 0 <= value <= ceiling
+            ):
+                raise PerimeterDefenseError(
+                    f"{name} must be a number in [0, {ceiling:g}]; got {value!r}"
+                )
+        if self.validation not in VALIDATION_SPLITS:
+            raise PerimeterDefenseError(
+                f"validation must be one of {', '.join(VALIDATION_SPLITS)}; got {self.validation!r}"
+            )
         if self.lengths not in LENGTHS:
             raise PerimeterDefenseError(
                 f"lengths must be one of {', '.join(LENGTHS)}; got {self.lengths!r}"
@@ -178,11 +224,19 @@ class DaggerConfig:
             use_messages=self.use_messages,
             lengths=self.lengths,
             breaching_feature=self.breaching_feature,
+            wide=self.wide_view,
+            defender_rounds=self.defender_rounds,
+            aim_head=self.aim_weight > 0,
         )
 
     def to_json(self) -> dict[str, Any]:
         """The recipe as a JSON-ready dict (the rules as their stages)."""
-        data = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "rules"}
+        data = {
+            f.name: getattr(self, f.name)
+            for f in fields(self)
+            if f.name != "rules"
+            and not (f.name in LATER_FIELDS and getattr(self, f.name) == LATER_FIELDS[f.name])
+        }
         data["sizes"] = format_sizes(self.sizes)
         data["rules"] = self.rules.to_json()
         return data

@@ -176,15 +176,21 @@ class ExpertPolicy(Policy):
         return targets
 
 
-def nearest_heading_slots(game: Game, obs: Observation, targets: np.ndarray) -> np.ndarray:
-    """``(B, N)`` the candidate slot of each defender whose breaching point, against that
-    defender, lies nearest (in azimuth) the breaching point of its target ``targets``:
-    among its own candidates, the pursuit that moves it the way pursuing the target would.
-    ``-1`` where the defender has no target or no candidate."""
-    out = np.full(targets.shape, -1, dtype=np.int64)
+def heading_geometry(
+    game: Game, obs: Observation, targets: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Where pursuing its target ``targets`` leads each defender, against its candidates.
+
+    Returns ``(gap, arc)``: ``(B, N, F)`` how far (metres, along the perimeter) each
+    candidate's breaching point, against the defender, lies from the target's (0 for the
+    target itself; ``inf`` for empty slots and defenders without a target or candidates), and
+    ``(B, N)`` the signed arc from the defender's azimuth to the target's breaching point
+    (metres; NaN where ``gap`` is ``inf``)."""
+    out = np.full(obs.candidates.shape, np.inf)
+    arc = np.full(targets.shape, np.nan)
     b, i = np.nonzero((targets >= 0) & obs.candidate_mask.any(-1) & game.defender_alive)
     if b.size == 0:
-        return out
+        return out, arc
     r, nu = game.radius, game.config.speed_ratio
     me = game.defenders[b, i]
     aim, _ = solve_pairs(me, game.intruders[b, targets[b, i]], r, nu, validate=False)
@@ -192,10 +198,19 @@ def nearest_heading_slots(game: Game, obs: Observation, targets: np.ndarray) -> 
     theirs, _ = solve_pairs(
         me[:, None, :], game.intruders[b[:, None], slots], r, nu, validate=False
     )
-    gap = np.abs(wrap_angle(theirs - aim[:, None]))
-    gap = np.where(obs.candidate_mask[b, i], gap, np.inf)
-    out[b, i] = np.argmin(gap, axis=-1)
-    return out
+    gap = r * np.abs(wrap_angle(theirs - aim[:, None]))
+    out[b, i] = np.where(obs.candidate_mask[b, i], gap, np.inf)
+    arc[b, i] = r * wrap_angle(aim - me[:, 0])
+    return out, arc
+
+
+def nearest_heading_slots(game: Game, obs: Observation, targets: np.ndarray) -> np.ndarray:
+    """``(B, N)`` the candidate slot of each defender whose breaching point, against that
+    defender, lies nearest (in azimuth) the breaching point of its target ``targets``:
+    among its own candidates, the pursuit that moves it the way pursuing the target would.
+    ``-1`` where the defender has no target or no candidate."""
+    gap, _ = heading_geometry(game, obs, targets)
+    return np.where(np.isfinite(gap).any(-1), np.argmin(gap, axis=-1), -1).astype(np.int64)
 
 
 class HeadingExpertPolicy(Policy):
