@@ -354,8 +354,10 @@ def test_reset_from_a_given_scenario():
         e.reset(options={"scenario": sample_scenario(2, seed=0)})
 
 
-@pytest.mark.parametrize("n, m", [(0, 3), (3, 0), (0, 0), (1, 1)])
+@pytest.mark.parametrize("n, m", [(3, 0), (1, 1)])
 def test_empty_and_single_teams(n, m):
+    """No intruders, or one against one (a game without defenders is refused, as
+    ``--defenders 0`` is: see the test below)."""
     e = parallel_env(n_defenders=n, n_intruders=m, t_max=0.5)
     obs, infos = e.reset(seed=0)
     assert set(obs) == set(infos) == set(e.possible_agents)
@@ -474,3 +476,34 @@ def test_complex_or_boolean_continuous_actions_are_refused():
 def test_an_intruder_action_count_past_its_cap_is_refused():
     with pytest.raises(PerimeterDefenseError, match="intruder_actions must lie in"):
         parallel_env(intruder_actions=10**8, **SMALL)
+
+
+@pytest.mark.parametrize(
+    "options, message",
+    [
+        ({"n_intruder_features": 10**9}, "feature counts must be at most 1,024"),
+        ({"n_intruder_features": 10**7}, "feature counts must be at most 1,024"),
+        ({"n_defender_features": 10**9}, "feature counts must be at most 1,024"),
+        ({"intruder_observed_defenders": 10**9}, "intruder_observed_defenders must be at most"),
+        ({"num_envs": 10_000, "n_defenders": 100, "n_intruder_features": 1000}, "slots at once"),
+        ({"n_defenders": 0}, "n_defenders must be at least 1"),
+        ({"n_defenders": 0, "n_intruders": 0}, "n_defenders must be at least 1"),
+        ({"max_cycles": 0}, "max_cycles must be at least 1"),
+    ],
+)
+def test_observation_sizes_and_empty_games_are_refused_at_construction(options, message):
+    """Counts that would end in a MemoryError at the first reset, a game without defenders and
+    a game truncated before its first step are one-line refusals when the environment is
+    built, whichever environment builds it."""
+    import time
+
+    from perimeter_defense.env import batched_env
+
+    start = time.perf_counter()
+    with pytest.raises(PerimeterDefenseError, match=message) as info:
+        batched_env(**options)
+    assert "\n" not in str(info.value)
+    if "num_envs" not in options:
+        with pytest.raises(PerimeterDefenseError, match=message):
+            parallel_env(**options)
+    assert time.perf_counter() - start < 5

@@ -37,7 +37,7 @@ from perimeter_defense.env.layout import (
     intruder_headings,
     observation_arrays,
 )
-from perimeter_defense.env.options import parse_options
+from perimeter_defense.env.options import check_batch_slots, parse_options
 from perimeter_defense.errors import PerimeterDefenseError
 from perimeter_defense.policies.base import Policy
 from perimeter_defense.policies.expert import ExpertPolicy
@@ -102,6 +102,7 @@ class BatchedEnv:
         self.options = parse_options(self.name, **options)
         # every game's state is allocated at reset: refuse an impossible batch at once
         check_batch_size(int(num_envs), self.options.n_defenders, self.options.n_intruders)
+        check_batch_slots(int(num_envs), self.options)
         if self.options.render_mode == "human":
             raise PerimeterDefenseError("the batched environment renders rgb_array only")
         self.num_envs = int(num_envs)

@@ -11,12 +11,17 @@ import numpy as np
 from perimeter_defense.env.layout import OBSERVATION_TYPES
 from perimeter_defense.errors import PerimeterDefenseError
 from perimeter_defense.sim.game import GameConfig
-from perimeter_defense.sim.perception import PerceptionConfig
+from perimeter_defense.sim.perception import MAX_FEATURES, PerceptionConfig
 from perimeter_defense.sim.rules import Rules
 from perimeter_defense.sim.scenarios import SCENARIOS, ScenarioConfig
 
 #: Most discrete headings of an intruder (one every 0.1 degree): each step lays them all out.
 MAX_INTRUDER_ACTIONS = 3600
+#: Most observed slots of a whole batch: every defender's candidates and neighbours and every
+#: intruder's nearest defenders, in every game. A slot takes about 120 bytes of perception and
+#: observation arrays (measured), so the bound is about 2.4 GB; the default perception at
+#: ``MAX_BATCH_AGENTS`` agents holds 18 million.
+MAX_BATCH_SLOTS = 20_000_000
 
 ACTION_TYPES = ("discrete", "continuous")
 RENDER_MODES = ("rgb_array", "human")
@@ -131,6 +136,8 @@ def parse_options(
             f"unknown option(s) {sorted(kwargs)} for {name}; allowed: {', '.join(OPTIONS)}"
         )
     n_defenders = count("n_defenders", n_defenders)
+    if n_defenders < 1:  # as --defenders: a game without defenders has nobody to act
+        raise PerimeterDefenseError(f"n_defenders must be at least 1; got {n_defenders!r}")
     n_intruders = n_defenders if n_intruders is None else count("n_intruders", n_intruders)
     if scenario is None:
         scenario = base.scenario
@@ -168,8 +175,10 @@ def parse_options(
         raise PerimeterDefenseError(
             f"unknown render_mode {render_mode!r}; choose one of {', '.join(RENDER_MODES)}"
         )
-    if max_cycles is not None:
-        count("max_cycles", max_cycles)
+    if max_cycles is not None and count("max_cycles", max_cycles) < 1:
+        raise PerimeterDefenseError(
+            f"max_cycles must be at least 1 (None: only t_max ends a game); got {max_cycles!r}"
+        )
     if agents not in AGENT_MODES:
         raise PerimeterDefenseError(
             f"unknown agents {agents!r}; choose one of {', '.join(AGENT_MODES)}"
@@ -178,7 +187,11 @@ def parse_options(
         raise PerimeterDefenseError(
             f"intruder_actions must lie in [1, {MAX_INTRUDER_ACTIONS}]; got {intruder_actions!r}"
         )
-    count("intruder_observed_defenders", intruder_observed_defenders)
+    if count("intruder_observed_defenders", intruder_observed_defenders) > MAX_FEATURES:
+        raise PerimeterDefenseError(
+            f"intruder_observed_defenders must be at most {MAX_FEATURES:,}; got"
+            f" {intruder_observed_defenders:,}"
+        )
     count("render_game", render_game)
     if not isinstance(observe_target, (bool, np.bool_)):
         raise PerimeterDefenseError(f"observe_target must be a bool; got {observe_target!r}")
@@ -201,6 +214,24 @@ def parse_options(
         render_game=int(render_game),
         observe_target=bool(observe_target),
     )
+
+
+def check_batch_slots(games: int, options: EnvOptions) -> None:
+    """Raise if ``games`` games of these options observe more than :data:`MAX_BATCH_SLOTS`
+    slots at once (checked at construction: every reset allocates them all)."""
+    perception = options.perception_config
+    per_game = (
+        options.n_defenders * (perception.n_intruder_features + perception.n_defender_features)
+        + options.n_intruders * options.intruder_observed_defenders
+    )
+    if games * per_game > MAX_BATCH_SLOTS:
+        raise PerimeterDefenseError(
+            f"{games:,} games of {options.n_defenders:,} vs {options.n_intruders:,} observe"
+            f" {games * per_game:,} slots at once (N_A^f {perception.n_intruder_features},"
+            f" N_D^f {perception.n_defender_features}, intruder_observed_defenders"
+            f" {options.intruder_observed_defenders}), over the limit of {MAX_BATCH_SLOTS:,};"
+            " lower num_envs, the team size or the counts"
+        )
 
 
 def count(name: str, value: object) -> int:

@@ -17,6 +17,10 @@ from perimeter_defense.errors import PerimeterDefenseError
 from perimeter_defense.sim import spatial
 from perimeter_defense.sim.geometry import dome_to_cartesian, wrap_angle
 
+#: Most intruders (N_A^f) and defenders (N_D^f) one defender keeps: every observation holds
+#: ``(B, N, N_A^f)`` arrays, so a count of 10**9 would end in a MemoryError, not an answer.
+MAX_FEATURES = 1024
+
 
 @dataclass(frozen=True)
 class PerceptionConfig:
@@ -48,6 +52,12 @@ class PerceptionConfig:
             raise PerimeterDefenseError(
                 f"feature counts must be >= 1 and >= 0; got {self.n_intruder_features}, "
                 f"{self.n_defender_features}"
+            )
+        if max(self.n_intruder_features, self.n_defender_features) > MAX_FEATURES:
+            raise PerimeterDefenseError(
+                f"feature counts must be at most {MAX_FEATURES:,} (each is a slot of every"
+                f" defender's observation in every game); got {self.n_intruder_features:,},"
+                f" {self.n_defender_features:,}"
             )
         if not self.communication_range >= 0:
             raise PerimeterDefenseError(
