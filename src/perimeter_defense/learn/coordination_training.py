@@ -190,7 +190,10 @@ def train_model(
             if not bool((y >= 0).any()):
                 continue
             if soft:
-                outs, aim = model(**x, all_rounds=True, with_aim=aim_weight > 0)
+                if aim_weight > 0:
+                    outs, aim = model(**x, all_rounds=True, with_aim=True)
+                else:
+                    outs = model(**x, all_rounds=True)
                 f = x["cmask"].shape[1]
                 gap = torch.from_numpy(tr[n]["gap"][idx].reshape(-1, f).astype(np.float32))
                 q = soft_targets(y, gap, x["cmask"], temperature)
