@@ -261,3 +261,28 @@ def test_a_training_record_with_a_non_boolean_switch_is_refused(capsys, tmp_path
         )
     err = capsys.readouterr().err.strip().splitlines()
     assert exc.value.code == 2 and len(err) == 1 and "payoff_feature" in err[0], err
+
+
+@pytest.mark.parametrize(
+    "command", ["simulate", "evaluate", "generate", "train", "dagger", "reproduce"]
+)
+@pytest.mark.parametrize("where", ["argv", ".toml", ".json"])
+def test_every_command_refuses_a_seed_past_2_63_in_one_line(capsys, tmp_path, command, where):
+    """``--seed 99999999999999999999999999`` (or ``seed =`` in a config file) is one line and
+    exit code 2 in every command, never PyTorch's overflow; ``2**63 - 1`` is a seed."""
+    from perimeter_defense.sim.bounds import MAX_SEED
+
+    seed = 99999999999999999999999999
+    argv = [command, *_required(command)]
+    if where == "argv":
+        argv += ["--seed", str(seed)]
+    else:
+        path = tmp_path / f"run{where}"
+        path.write_text(f"seed = {seed}\n" if where == ".toml" else json.dumps({"seed": seed}))
+        argv += ["--config", str(path)]
+    err = _refusal(capsys, argv)
+    assert "seed below 2**63" in err and "9999999999" in err
+    args = build_parser().parse_args([command, *_required(command), "--seed", str(MAX_SEED)])
+    assert args.seed == MAX_SEED
+    with pytest.raises(SystemExit):
+        build_parser().parse_args([command, *_required(command), "--seed", str(MAX_SEED + 1)])

@@ -246,3 +246,20 @@ def test_a_shard_listed_twice_is_refused(tmp_path):
     (data / "manifest.json").write_text(json.dumps(manifest))
     with pytest.raises(PerimeterDefenseError, match="twice"):
         load_split(data, "train", allow_incomplete=True)
+
+
+def test_train_takes_every_seed_below_2_63_and_at_most_10000_epochs(dataset, tmp_path, capsys):
+    """The largest seed every command accepts trains (its epoch generators reduced to 64
+    bits, not PyTorch's overflow); a seed past it and ``--epochs 10000000`` are one line."""
+    from perimeter_defense.sim.bounds import MAX_SEED
+
+    out = tmp_path / "run"
+    code, err = run(capsys, "train", "--data", dataset, "--out", out, "--epochs", 1,
+                    "--batch-size", 4, "--seed", MAX_SEED, "--no-progress")  # fmt: skip
+    assert code == 0, err
+    with pytest.raises(PerimeterDefenseError, match=r"seed must lie in \[0, 2\*\*63\)"):
+        TrainConfig(seed=MAX_SEED + 1)
+    code, err = run(capsys, "train", "--data", dataset, "--out", tmp_path / "r2",
+                    "--epochs", 10_000_000)  # fmt: skip
+    assert code == 2 and "epochs must be at most 10,000; got 10000000" in err
+    assert not (tmp_path / "r2").exists()

@@ -19,9 +19,9 @@ from perimeter_defense.cli.options import (
     check_output_suffix,
     finite_float,
     name_item,
-    non_negative_int,
     plural,
     positive_int,
+    seed_int,
     with_negotiated,
 )
 from perimeter_defense.errors import PerimeterDefenseError
@@ -38,7 +38,7 @@ def add_demo(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", default="demo-out", help="output folder (default: demo-out)")
     p.add_argument(
         "--seed",
-        type=non_negative_int,
+        type=seed_int,
         default=0,
         help="seed of every game, shared by all policies (default: 0)",
     )
@@ -164,9 +164,7 @@ def add_evaluate(sub: argparse._SubParsersAction) -> None:
         default=10,
         help="seeded games per policy and size (default: 10)",
     )
-    p.add_argument(
-        "--seed", type=non_negative_int, default=0, help="trial t uses seed + t (default: 0)"
-    )
+    p.add_argument("--seed", type=seed_int, default=0, help="trial t uses seed + t (default: 0)")
     p.add_argument("--out", required=True, help="output folder (required)")
     p.add_argument(
         "--checkpoint",
@@ -276,9 +274,7 @@ def add_reproduce(sub: argparse._SubParsersAction) -> None:
         "N",
         "team sizes; every sweep stays within them (default: the paper's)",
     )
-    p.add_argument(
-        "--seed", type=non_negative_int, default=0, help="trial t uses seed + t (default: 0)"
-    )
+    p.add_argument("--seed", type=seed_int, default=0, help="trial t uses seed + t (default: 0)")
     p.add_argument(
         "--workers", type=positive_int, default=None, help="processes (default: every core)"
     )

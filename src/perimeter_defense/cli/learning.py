@@ -14,6 +14,7 @@ from perimeter_defense.cli.options import (
     finite_float,
     non_negative_int,
     positive_int,
+    seed_int,
 )
 from perimeter_defense.errors import PerimeterDefenseError
 
@@ -55,7 +56,7 @@ def add_generate(sub: argparse._SubParsersAction) -> None:
         help="N defenders vs N intruders (default: 10)",
     )
     p.add_argument("--out", required=True, help="dataset folder (required)")
-    p.add_argument("--seed", type=non_negative_int, default=0, help="dataset seed (default: 0)")
+    p.add_argument("--seed", type=seed_int, default=0, help="dataset seed (default: 0)")
     p.add_argument(
         "--shard-size",
         type=positive_int,
@@ -192,7 +193,7 @@ def add_train(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="use at most this many training states (default: all)",
     )
-    p.add_argument("--seed", type=non_negative_int, default=0, help="seed (default: 0)")
+    p.add_argument("--seed", type=seed_int, default=0, help="seed (default: 0)")
     p.add_argument(
         "--resume", action="store_true", help="continue from the run's last.pt (default: off)"
     )
@@ -425,7 +426,7 @@ def add_dagger(sub: argparse._SubParsersAction) -> None:
         choices=VALIDATION_SPLITS,
         help=f"hold out random states or whole games for validation (default: {d.validation})",
     )
-    p.add_argument("--seed", type=non_negative_int, default=d.seed, help="seed (default: 0)")
+    p.add_argument("--seed", type=seed_int, default=d.seed, help="seed (default: 0)")
     p.add_argument(
         "--expert-sees",
         default=d.expert_sees,

@@ -38,6 +38,16 @@ def non_negative_int(text: str) -> int:
     return _int_at_least(text, 0, "non-negative")
 
 
+def seed_int(text: str) -> int:
+    """Argument type of every ``--seed``: an integer in ``[0, MAX_SEED]`` (below 2**63)."""
+    from perimeter_defense.sim.bounds import MAX_SEED
+
+    value = _int_at_least(text, 0, "non-negative")
+    if value > MAX_SEED:
+        raise argparse.ArgumentTypeError(f"expected a seed below 2**63, got {_shown(text)}")
+    return value
+
+
 def finite_float(text: str) -> float:
     try:
         value = float(text)

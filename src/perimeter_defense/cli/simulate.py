@@ -17,6 +17,7 @@ from perimeter_defense.cli.options import (
     non_negative_int,
     plural,
     positive_int,
+    seed_int,
 )
 from perimeter_defense.errors import PerimeterDefenseError
 
@@ -79,7 +80,7 @@ def add_simulate(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--seed",
-        type=non_negative_int,
+        type=seed_int,
         default=0,
         help="seed of game 0; game k uses seed + k (default: 0)",
     )

@@ -55,6 +55,7 @@ from perimeter_defense.learn.features import (
     shift_from_neighbours,
 )
 from perimeter_defense.learn.models import MODEL_KINDS, DecisionNetwork, ModelConfig, build_model
+from perimeter_defense.sim.bounds import MAX_SEED
 from perimeter_defense.sim.perception import PerceptionConfig
 
 METRIC_FIELDS = (
@@ -71,6 +72,8 @@ RUN_FILES = ("config.json", "best.pt", "last.pt", "metrics.csv")
 #: The paper's networks ``train`` fits -> their network kind. ``gnn`` and ``mlp`` are the
 #: coordination policies of :mod:`~perimeter_defense.learn.coordination` (``dagger``).
 PAPER_MODELS = {"gnn-paper": "gnn", "mlp-paper": "mlp"}
+#: Most epochs of one run, as ``dagger --epochs`` (a count past it is a typo, not a plan).
+MAX_EPOCHS = 10_000
 #: What ``last.pt`` holds besides the weights, so a run can resume from it.
 RESUME_KEYS = ("optimizer", "scheduler", "epoch", "best_val_accuracy", "metrics")
 
@@ -109,6 +112,12 @@ class TrainConfig:
                 raise PerimeterDefenseError(
                     f"{name} must be at least 1; got {getattr(self, name)!r}"
                 )
+        if self.epochs > MAX_EPOCHS:
+            raise PerimeterDefenseError(
+                f"epochs must be at most {MAX_EPOCHS:,}; got {self.epochs!r}"
+            )
+        if not 0 <= self.seed <= MAX_SEED:
+            raise PerimeterDefenseError(f"seed must lie in [0, 2**63); got {self.seed!r}")
         if self.hops < 0:
             raise PerimeterDefenseError(f"hops must be non-negative; got {self.hops!r}")
         if not 0 < self.lr_min <= self.lr:
@@ -415,7 +424,8 @@ def _train(
     for epoch in epochs:
         t0 = time.time()
         model.train()
-        generator = torch.Generator().manual_seed(config.seed * 100003 + epoch)
+        # reduced to the 64 bits a torch seed holds (the same for every seed below 1.8e14)
+        generator = torch.Generator().manual_seed((config.seed * 100003 + epoch) % 2**64)
         lr = optimizer.param_groups[0]["lr"]
         total_loss, hits, count = 0.0, 0, 0
         for batch in _batches(train_data, config.batch_size, generator):

@@ -31,6 +31,9 @@ MAX_BATCH_AGENTS = 2_000_000
 MAX_TRIALS = 100_000
 #: Most games of one sweep (policies x sizes x trials): each is a row held in memory and logged.
 MAX_SWEEP_GAMES = 1_000_000
+#: Largest seed of every command and config file: PyTorch seeds its generators with 64-bit
+#: integers, and the commands derive more seeds from one (seed + game, seed + round).
+MAX_SEED = 2**63 - 1
 #: A run projected past either is announced on stderr before it starts.
 ANNOUNCE_SECONDS = 60.0
 ANNOUNCE_BYTES = 1 << 30
