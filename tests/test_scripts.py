@@ -25,6 +25,7 @@ def test_every_script_has_a_smoke_test():
         "decision_rate_study.py",
         "docs_figures.py",
         "duplicate_pursuit_study.py",
+        "local_reference_study.py",  # its smoke test: tests/test_local_matching.py
         "paper_units_study.py",
         "scale_study.py",
         "preset_study.py",

@@ -54,6 +54,8 @@ POLICY_STYLES: dict[str, PolicyStyle] = {
     "mlp-paper": PolicyStyle("tab:pink", "v"),
     "greedy": PolicyStyle("tab:orange", "P"),
     "random": PolicyStyle("tab:green", "X"),
+    "local-matching": PolicyStyle("tab:brown", "d"),
+    "component-matching": PolicyStyle("tab:olive", "H"),
 }
 
 #: Colours and markers for policies outside :data:`POLICY_STYLES`, in order of first use.

@@ -17,6 +17,7 @@ from perimeter_defense.errors import PerimeterDefenseError
 from perimeter_defense.policies.base import Policy
 from perimeter_defense.policies.baselines import GreedyPolicy, RandomPolicy
 from perimeter_defense.policies.expert import ExpertPolicy, HeadingExpertPolicy
+from perimeter_defense.policies.local_matching import ComponentMatchingPolicy, LocalMatchingPolicy
 from perimeter_defense.policies.negotiated import NEGOTIATE_SUFFIX, NegotiatedPolicy
 
 PolicyFactory = Callable[..., Policy]
@@ -52,11 +53,15 @@ class PolicySpec:
 #: change only at a capture or an intrusion, where the game re-plans anyway (a test checks the
 #: captures equal those of re-planning every step); gnn and mlp decide at 10 Hz (the decision
 #: rate study in the documentation); random stays at 1, fewer draws would change its stream.
+#: local-matching and component-matching, the decentralised references (the expert's matching
+#: on each defender's local information), decide at 10 Hz as the expert.
 POLICIES: dict[str, PolicySpec | PolicyFactory | str] = {
     "expert": PolicySpec(ExpertPolicy, "state", replan_every=10),
     "expert-heading": PolicySpec(HeadingExpertPolicy, "state", replan_every=10),
     "greedy": PolicySpec(GreedyPolicy, replan_every=10),
     "random": PolicySpec(RandomPolicy),
+    "local-matching": PolicySpec(LocalMatchingPolicy, replan_every=10),
+    "component-matching": PolicySpec(ComponentMatchingPolicy, replan_every=10),
     "gnn": PolicySpec(
         "perimeter_defense.learn.coordination:CoordinationPolicy",
         checkpoint="coordination",
