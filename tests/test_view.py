@@ -204,3 +204,56 @@ def test_a_gif_too_large_to_hold_is_refused_before_any_frame(tmp_path):
         plotting.check_animation_path(tmp_path / "a.gif", (1920, 1080))
     plotting.check_animation_path(tmp_path / "a.gif", (1920, 1080), max_frames=50)
     plotting.check_animation_path(tmp_path / "a.gif")  # the default size fits
+
+
+@pytest.mark.parametrize(
+    "script, message",
+    [
+        ("exit 0", "stopped reading the frames after 0"),  # never reads its input
+        ("cat > /dev/null\nexit 0", r"wrote no complete MP4 video \(0 bytes\) of the 3 sent"),
+        (
+            'cat > /dev/null\nhead -c 100 "$REAL" > "$OUT"',
+            r"wrote no complete MP4 video \(100 bytes\)",
+        ),
+        ('cat > /dev/null\nhead -c -1 "$REAL" > "$OUT"', "wrote no complete MP4 video"),
+        ('cat > /dev/null\ncp "$REAL" "$OUT"', "wrote a video of 1 frames .* of the 3 sent"),
+    ],
+)
+def test_a_video_ffmpeg_only_claims_to_write_never_replaces_the_old_one(
+    game, tmp_path, monkeypatch, script, message
+):
+    """ffmpeg that exits 0 without reading its frames, or writes nothing, part of a file or
+    fewer frames than it was sent, is an error naming the file; the old video stays."""
+    pytest.importorskip("imageio_ffmpeg")
+    import imageio_ffmpeg
+
+    history, radius, events = game
+    real = tmp_path / "real.mp4"
+    plotting.save_animation(history, radius, real, events=events, max_frames=1)
+    fake = tmp_path / "ffmpeg"
+    # the output file is ffmpeg's last argument
+    fake.write_text(f"#!/bin/sh\nfor OUT; do :; done\nREAL={real}\n{script}\n")
+    fake.chmod(0o755)
+    monkeypatch.setattr(imageio_ffmpeg, "get_ffmpeg_exe", lambda: str(fake))
+    path = tmp_path / "out.mp4"
+    path.write_bytes(b"the good video")
+    with pytest.raises(OSError, match=message) as info:
+        plotting.save_animation(history, radius, path, events=events, max_frames=3)
+    assert info.value.filename == str(path)
+    assert path.read_bytes() == b"the good video"
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".out")] == []
+
+
+def test_the_frames_of_a_written_video_are_counted_from_its_index(game, tmp_path):
+    pytest.importorskip("imageio_ffmpeg")
+    from perimeter_defense.plotting.animation import mp4_frame_count
+
+    history, radius, events = game
+    path = tmp_path / "a.mp4"
+    plotting.save_animation(history, radius, path, events=events, max_frames=7)
+    assert mp4_frame_count(path) == 7
+    data = path.read_bytes()
+    cut = tmp_path / "cut.mp4"
+    for size in (0, 8, 40, len(data) // 2, len(data) - 1):
+        cut.write_bytes(data[:size])
+        assert mp4_frame_count(cut) is None

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import struct
 import tempfile
 from collections.abc import Iterator, Sequence
 from pathlib import Path
@@ -182,8 +183,9 @@ def _write_gif(path: Path, frames: Iterator[np.ndarray], fps: int) -> None:
 
 
 def _write_mp4(path: Path, frames: Iterator[np.ndarray], size: tuple[int, int], fps: int) -> None:
-    """Pipe the frames through ffmpeg (H.264); raise unless ffmpeg reports success, so a video
-    cut short (a full disk at the trailer, say) never replaces a good file."""
+    """Pipe the frames through ffmpeg (H.264); raise unless ffmpeg read every frame, reports
+    success and wrote a video holding them all, so a video cut short (a full disk at the
+    trailer, an encoder that exits 0 early, say) never replaces a good file."""
     import errno
     import subprocess
 
@@ -216,15 +218,17 @@ def _write_mp4(path: Path, frames: Iterator[np.ndarray], size: tuple[int, int], 
         "+faststart",
         str(path),
     ]
+    sent, stopped = 0, False
     with tempfile.TemporaryFile() as log:
         proc = subprocess.Popen(command, stdin=subprocess.PIPE, stdout=log, stderr=log)
         assert proc.stdin is not None
         try:
             for frame in frames:
                 proc.stdin.write(np.ascontiguousarray(frame[:height, :width]).tobytes())
+                sent += 1
             proc.stdin.close()
         except BrokenPipeError:
-            pass  # ffmpeg stopped early: its exit status and log say why
+            stopped = True  # ffmpeg stopped reading: an error even if it then exits 0
         except BaseException:
             proc.kill()
             proc.wait()
@@ -237,3 +241,79 @@ def _write_mp4(path: Path, frames: Iterator[np.ndarray], size: tuple[int, int], 
         if "No space left" in why:
             raise OSError(errno.ENOSPC, "No space left on device", str(path))
         raise OSError(errno.EIO, f"ffmpeg could not write the video: {why[:200]}", str(path))
+    if stopped:
+        raise OSError(
+            errno.EIO, f"ffmpeg stopped reading the frames after {sent} (exit status 0)", str(path)
+        )
+    # an exit status of 0 is not proof: the video must hold every frame sent
+    held = mp4_frame_count(path) if path.exists() else None
+    if held != sent:
+        written = path.stat().st_size if path.exists() else 0
+        found = "no complete MP4 video" if held is None else f"a video of {held} frames"
+        raise OSError(
+            errno.EIO, f"ffmpeg wrote {found} ({written:,} bytes) of the {sent} sent", str(path)
+        )
+
+
+def _boxes(read, start: int, end: int) -> list[tuple[bytes, int, int]] | None:
+    """``(kind, payload start, end)`` of the MP4 boxes that tile ``[start, end)`` exactly,
+    their headers read by ``read(offset, count)``; ``None`` if they do not (a file cut short
+    ends inside its last box)."""
+    out, i = [], start
+    while i < end:
+        head = read(i, 16)
+        if len(head) < 8:
+            return None
+        size, kind = struct.unpack_from(">I4s", head)
+        header = 8
+        if size == 1:  # a 64-bit size follows the kind
+            if len(head) < 16:
+                return None
+            size, header = struct.unpack_from(">Q", head, 8)[0], 16
+        elif size == 0:  # the box runs to the end
+            size = end - i
+        if size < header or i + size > end:
+            return None
+        out.append((kind, i + header, i + size))
+        i += size
+    return out
+
+
+#: Largest ``moov`` box read to count a video's frames (a few kilobytes per thousand frames).
+MAX_MOOV_BYTES = 64 << 20
+
+
+def mp4_frame_count(path: Path) -> int | None:
+    """Frames of the first track of an MP4 file (the sample count of its ``stsz`` box), or
+    ``None`` unless its top-level boxes tile the file and hold ``ftyp``, ``moov`` and a
+    non-empty ``mdat``: a check of a written video that needs no decoder and reads only its
+    index, never the frames."""
+    with open(path, "rb") as f:
+
+        def read(offset: int, count: int) -> bytes:
+            f.seek(offset)
+            return f.read(count)
+
+        top = _boxes(read, 0, os.fstat(f.fileno()).st_size)
+        if top is None:
+            return None
+        kinds = {kind: (begin, end) for kind, begin, end in reversed(top)}
+        if not {b"ftyp", b"moov", b"mdat"} <= set(kinds) or kinds[b"mdat"][0] == kinds[b"mdat"][1]:
+            return None
+        begin, end = kinds[b"moov"]
+        if end - begin > MAX_MOOV_BYTES:
+            return None
+        moov = read(begin, end - begin)
+
+    def within(offset: int, count: int) -> bytes:
+        return moov[offset : offset + count]
+
+    begin, end = 0, len(moov)
+    for name in (b"trak", b"mdia", b"minf", b"stbl", b"stsz"):
+        found = [(b, e) for kind, b, e in _boxes(within, begin, end) or () if kind == name]
+        if not found:
+            return None
+        begin, end = found[0]
+    if end - begin < 12:  # version and flags, the common sample size, the sample count
+        return None
+    return int(struct.unpack_from(">I", moov, begin + 8)[0])
