@@ -202,12 +202,23 @@ def test_a_tiny_wide_run_trains_and_plays(tmp_path):
         aim_weight=0.1,
         validation="games",
         rollout_replan_every=10,
+        calibrated_sizes=((6, 5, 40),),
     )
     result = run_dagger(config, tmp_path / "run", log=None)
     history = result["rounds"][-1]["history"][-1]
-    assert "12" in history["val_acc"] or 12 in history["val_acc"]
+    assert {"12", "c6"} <= set(history["val_acc"])
     assert "val_heading_m" in history
     policy = CoordinationPolicy(result["model"])
     game = Game(sample_scenario(12, seed=1))
     policy.reset(game, np.random.default_rng(0))
     assert policy.act(game).shape == (1, 12)
+
+
+def test_calibrated_sizes_play_the_annulus_beside_the_recipe_rules():
+    config = replace(DaggerConfig(), sizes=((6, 2),), calibrated_sizes=((6, 1), (12, 1, 40)))
+    groups = config.groups()
+    assert [g.key for g in groups] == [6, "c6", "c12"]
+    assert [g.rules.scenario.name for g in groups] == ["paper", "annulus", "annulus"]
+    assert len({config.game_seed(r, g.key) for g in groups for r in range(3)}) == 9
+    assert config.every("c12") == 40 and config.every("c6") == config.record_every
+    assert config.to_json()["calibrated_sizes"] == "6:1,12:1:40"

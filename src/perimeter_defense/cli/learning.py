@@ -310,6 +310,14 @@ def add_dagger(sub: argparse._SubParsersAction) -> None:
         f" kept states at that size (default: {format_sizes(d.sizes)})",
     )
     p.add_argument(
+        "--calibrated-sizes",
+        type=dagger_sizes,
+        default=d.calibrated_sizes,
+        metavar="N:GAMES[:EVERY],...",
+        help="team sizes also played under --preset calibrated's scenario (intruders on the"
+        " annulus), so one network learns both presets' games (default: none)",
+    )
+    p.add_argument(
         "--record-every",
         type=positive_int,
         default=d.record_every,
@@ -527,6 +535,7 @@ def dagger_config(args: argparse.Namespace):
         label_temperature=args.label_temperature,
         aim_weight=args.aim_weight,
         validation=args.validation,
+        calibrated_sizes=args.calibrated_sizes,
     )
 
 

@@ -32,6 +32,21 @@ SPLITS = ("states", "games")
 MIN_GAMES_TO_HOLD_OUT = 5
 
 
+def group_tag(key: int | str) -> str:
+    """A group's name in logs: ``N40`` (the recipe's rules) or ``N40c`` (calibrated)."""
+    return f"N{key}" if isinstance(key, int) else f"N{key[1:]}{key[0]}"
+
+
+def group_order(key: int | str) -> tuple[int, int]:
+    """Sort key of a group: by team size, the recipe's rules first."""
+    return (int(key), 0) if isinstance(key, int) else (int(key[1:]), 1)
+
+
+def by_group(values: dict) -> list:
+    """``values.items()`` in :func:`group_order`."""
+    return sorted(values.items(), key=lambda item: group_order(item[0]))
+
+
 def batch_tensors(g: dict[str, np.ndarray], idx: np.ndarray) -> tuple[dict, torch.Tensor]:
     s = len(idx)
     n, f = g["cmask"].shape[1:3]
@@ -103,7 +118,7 @@ def chunks(groups: dict, defenders_per_batch: int, rng: np.random.Generator) -> 
     out = []
     for n, g in groups.items():
         s = len(g["label"])
-        per = max(1, defenders_per_batch // n)
+        per = max(1, defenders_per_batch // g["label"].shape[1])
         perm = rng.permutation(s)
         out += [(n, perm[i : i + per]) for i in range(0, s, per)]
     order = rng.permutation(len(out))
@@ -177,7 +192,10 @@ def train_model(
     rng = np.random.default_rng(seed)
     # every epoch has the same number of batches, so the schedule's length is known without
     # drawing every epoch's order first (each is drawn when its epoch starts, same stream)
-    per_epoch = sum(-(-len(g["label"]) // max(1, defenders_per_batch // n)) for n, g in tr.items())
+    per_epoch = sum(
+        -(-len(g["label"]) // max(1, defenders_per_batch // g["label"].shape[1]))
+        for g in tr.values()
+    )
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(
         opt, max(per_epoch * epochs, 1), eta_min=lr * 0.02
     )
@@ -231,9 +249,9 @@ def train_model(
             continue
         log(
             f"  epoch {ep} loss {mean_loss:.4f} val_acc "
-            + " ".join(f"N{n}:{a:.3f}" for n, a in sorted(acc.items()))
+            + " ".join(f"{group_tag(n)}:{a:.3f}" for n, a in by_group(acc))
             + (
-                " heading_m " + " ".join(f"N{n}:{e:.2f}" for n, e in sorted(err.items()))
+                " heading_m " + " ".join(f"{group_tag(n)}:{e:.2f}" for n, e in by_group(err))
                 if soft
                 else ""
             )

@@ -55,7 +55,7 @@ from perimeter_defense.learn.coordination_inputs import (
     candidate_channels,
     label_states,
 )
-from perimeter_defense.learn.coordination_training import train_model
+from perimeter_defense.learn.coordination_training import by_group, group_tag, train_model
 from perimeter_defense.learn.dagger_config import DaggerConfig
 from perimeter_defense.learn.dagger_manifest import MANIFEST_FILE, RunManifest
 from perimeter_defense.learn.wide_view import WIDE_CHANNELS
@@ -187,29 +187,37 @@ def collect(
     return data
 
 
-def round_bytes(groups: dict[int, dict[str, np.ndarray]]) -> bytes:
+def member(key: int | str) -> str:
+    """The prefix of a game group's arrays in a round file: ``n10``, or ``c40`` for the
+    calibrated games of 40 defenders."""
+    return f"n{key}" if isinstance(key, int) else key
+
+
+def round_bytes(groups: dict) -> bytes:
     """The ``.npz`` file of one round (its bytes depend on the arrays alone)."""
-    flat = {f"n{n}_{k}": v for n, g in groups.items() for k, v in g.items()}
+    flat = {f"{member(n)}_{k}": v for n, g in groups.items() for k, v in g.items()}
     buffer = io.BytesIO()
     np.savez_compressed(buffer, **flat)  # type: ignore[arg-type]  # stubs type kwargs as bool
     return buffer.getvalue()
 
 
-def read_round(path: Path, config: DaggerConfig) -> tuple[dict[int, dict[str, np.ndarray]], str]:
+def read_round(
+    path: Path, config: DaggerConfig
+) -> tuple[dict[int | str, dict[str, np.ndarray]], str]:
     """The states of one round's file and its sha256, checked against ``config``.
 
     Raises:
         PerimeterDefenseError: the file is missing, damaged or not what ``config`` records.
     """
     raw = read_input_bytes(path, "round data", MAX_ROUND_BYTES)
-    names = [f"n{pair[0]}_{k}" for pair in config.sizes for k in round_fields(config)]
+    names = [f"{member(g.key)}_{k}" for g in config.groups() for k in round_fields(config)]
     arrays = npz_arrays(raw, "round data", path, MAX_ROUND_BYTES, expected=names)
     return check_round(arrays, config, path), hashlib.sha256(raw).hexdigest()
 
 
 def check_round(
     arrays: dict[str, np.ndarray], config: DaggerConfig, path: Path
-) -> dict[int, dict[str, np.ndarray]]:
+) -> dict[int | str, dict[str, np.ndarray]]:
     """The arrays of a round file grouped by team size, after checking every member's
     presence, dtype, shape and range against ``config``.
 
@@ -218,7 +226,7 @@ def check_round(
     """
     where = str(path)
     names = round_fields(config)
-    expected = {f"n{pair[0]}_{k}" for pair in config.sizes for k in names}
+    expected = {f"{member(g.key)}_{k}" for g in config.groups() for k in names}
     missing = sorted(expected - set(arrays))
     if missing:
         raise PerimeterDefenseError(f"{where!r} lacks {missing[0]} ({len(missing)} missing)")
@@ -226,12 +234,13 @@ def check_round(
     if extra:
         raise PerimeterDefenseError(f"{where!r} holds {extra[0]!r}, which the recipe never writes")
     f, fd = config.n_candidates, config.rules.perception.n_defender_features
-    groups: dict[int, dict[str, np.ndarray]] = {}
-    for n, *_ in config.sizes:
-        g = {k: arrays[f"n{n}_{k}"] for k in names}
+    groups: dict[int | str, dict[str, np.ndarray]] = {}
+    for group in config.groups():
+        n, tag = group.n, member(group.key)
+        g = {k: arrays[f"{tag}_{k}"] for k in names}
         s = g["label"].shape[0] if g["label"].ndim else 0
         if s == 0:
-            raise PerimeterDefenseError(f"{where!r} holds no state of team size {n}")
+            raise PerimeterDefenseError(f"{where!r} holds no state of group {tag}")
         shapes = {
             "cand": ((s, n, f, candidate_channels(config.breaching_feature)), np.float32),
             "cmask": ((s, n, f), np.bool_),
@@ -250,18 +259,18 @@ def check_round(
         for k, (shape, dtype) in shapes.items():
             if g[k].shape != shape or g[k].dtype != dtype:
                 raise PerimeterDefenseError(
-                    f"{where!r}: n{n}_{k} is {g[k].dtype}{list(g[k].shape)}, "
+                    f"{where!r}: {tag}_{k} is {g[k].dtype}{list(g[k].shape)}, "
                     f"expected {np.dtype(dtype)}{list(shape)}"
                 )
         for k in ("cand", "cpos", "rot", "dxyz", *(("wide",) if config.wide_view else ())):
             if not np.isfinite(g[k]).all():
-                raise PerimeterDefenseError(f"{where!r}: n{n}_{k} holds non-finite values")
+                raise PerimeterDefenseError(f"{where!r}: {tag}_{k} holds non-finite values")
         if ((g["label"] < -1) | (g["label"] > f)).any():
-            raise PerimeterDefenseError(f"{where!r}: n{n}_label lies outside [-1, {f}]")
+            raise PerimeterDefenseError(f"{where!r}: {tag}_label lies outside [-1, {f}]")
         kept = g["nbr"][g["nmask"]]
         if ((kept < 0) | (kept >= n)).any():
-            raise PerimeterDefenseError(f"{where!r}: n{n}_nbr names a defender outside [0, {n})")
-        groups[n] = g
+            raise PerimeterDefenseError(f"{where!r}: {tag}_nbr names a defender outside [0, {n})")
+        groups[group.key] = g
     return groups
 
 
@@ -398,7 +407,11 @@ def _round_row(meta: dict) -> dict:
         "epochs": len(meta["history"]),
         "states": {str(n): s for n, s in meta["states"].items()},
         "history": [
-            {**h, "val_acc": {str(n): a for n, a in h["val_acc"].items()}} for h in meta["history"]
+            {
+                k: ({str(n): a for n, a in v.items()} if isinstance(v, dict) else v)
+                for k, v in h.items()
+            }
+            for h in meta["history"]
         ],
         "val_acc": {str(n): a for n, a in meta["val_acc"].items()},
     }
@@ -430,7 +443,7 @@ def _run(
         cpu0 = time.process_time()
         path = out / data_name(r)
         t0 = time.perf_counter()
-        new: dict[int, dict[str, np.ndarray]] | None = None
+        new: dict[int | str, dict[str, np.ndarray]] | None = None
         if path.exists() or path.is_symlink():
             try:
                 new, sha = read_round(path, config)
@@ -445,7 +458,7 @@ def _run(
         data_sha.append(sha)
         log(
             f"round {r}: states "
-            + " ".join(f"N{n}:{len(g['label'])}" for n, g in sorted(new.items()))
+            + " ".join(f"{group_tag(n)}:{len(g['label'])}" for n, g in by_group(new))
             + f" (aggregate {sum(len(g['label']) for g in data.values())})"
             + f" in {time.perf_counter() - t0:.0f}s"
         )
@@ -490,11 +503,13 @@ def _run(
     return {"rounds": rows, "model": str(last)}
 
 
-def _collect_round(config: DaggerConfig, out: Path, r: int) -> dict[int, dict[str, np.ndarray]]:
+def _collect_round(
+    config: DaggerConfig, out: Path, r: int
+) -> dict[int | str, dict[str, np.ndarray]]:
     """The states of round ``r``: the expert's games (r = 0) or the previous network's."""
     new = {}
-    for n, games, *_ in config.sizes:
-        seed = config.game_seed(r, n)
+    for group in config.groups():
+        seed = config.game_seed(r, group.key)
         if r == 0:
             policy: Policy = ExpertPolicy()
             replan = EXPERT_REPLAN_EVERY
@@ -503,17 +518,17 @@ def _collect_round(config: DaggerConfig, out: Path, r: int) -> dict[int, dict[st
                 out / model_name(r - 1), allow_hold=config.rollout_hold, threads=None
             )
             replan = config.rollout_replan_every
-        new[n] = collect(
+        new[group.key] = collect(
             policy,
-            n,
-            games,
+            group.n,
+            group.games,
             seed,
-            config.every(n),
+            group.every,
             replan,
             max_states=config.max_states,
             use_previous=(r > 0 or config.round0_previous),
             label_sees=config.expert_sees,
-            rules=config.rules,
+            rules=group.rules,
             lengths=config.lengths,
             keep_bonus=config.keep_bonus,
             breaching=config.breaching_feature,

@@ -8,7 +8,7 @@ without paying for it.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from typing import TYPE_CHECKING, Any
 
 from perimeter_defense.errors import PerimeterDefenseError
@@ -42,7 +42,23 @@ LATER_FIELDS = {
     "label_temperature": 0.0,
     "aim_weight": 0.0,
     "validation": "states",
+    "calibrated_sizes": (),
 }
+#: Seeds of the calibrated games lie this far from the recipe's own.
+CALIBRATED_SEED_OFFSET = 500_000
+
+
+@dataclass(frozen=True)
+class GameGroup:
+    """The games of one team size under one set of rules, recorded each round."""
+
+    key: int | str
+    """The group's name in round files and logs: ``N`` under the recipe's rules, ``"cN"``
+    under the calibrated preset's scenario."""
+    n: int
+    games: int
+    every: int
+    rules: Rules
 
 
 @dataclass(frozen=True)
@@ -117,6 +133,10 @@ class DaggerConfig:
     """Weight of the regression of the arc to the expert target's breaching point (0: none)."""
     validation: str = "states"
     """Hold out random states (``states``) or whole games (``games``) for validation."""
+    calibrated_sizes: tuple[tuple[int, ...], ...] = ()
+    """Team sizes (as ``sizes``) also played under the calibrated preset's scenario
+    (intruders on the annulus, :mod:`~perimeter_defense.sim.presets`), so that one network
+    learns both presets' games."""
 
     def __post_init__(self) -> None:
         for name in ("rounds", "seed"):
@@ -163,6 +183,8 @@ class DaggerConfig:
                 f"expert_sees must be one of {', '.join(EXPERT_SEES)}; got {self.expert_sees!r}"
             )
         check_sizes(self.sizes)
+        if self.calibrated_sizes != ():
+            check_sizes(self.calibrated_sizes)
         _check_int("defender_rounds", self.defender_rounds, 0)
         if self.defender_rounds > MAX_DEFENDER_ROUNDS:
             raise PerimeterDefenseError(
@@ -189,16 +211,32 @@ class DaggerConfig:
                 f"lengths must be one of {', '.join(LENGTHS)}; got {self.lengths!r}"
             )
 
-    def game_seed(self, r: int, n: int) -> int:
-        """Seed of the first game of team size ``n`` in round ``r`` (game ``k``: seed + k)."""
+    def game_seed(self, r: int, n: int | str) -> int:
+        """Seed of the first game of group ``n`` (a team size, or ``"cN"``) in round ``r``
+        (game ``k``: seed + k)."""
+        if isinstance(n, str):
+            return CALIBRATED_SEED_OFFSET + self.game_seed(r, int(n[1:]))
         return TRAIN_SEED_BASE + 10_000 * r + 100 * n + self.seed * 1_000_000
 
-    def every(self, n: int) -> int:
-        """Steps between two kept states at team size ``n``."""
-        for pair in self.sizes:
-            if pair[0] == n and len(pair) == 3:
+    def every(self, n: int | str) -> int:
+        """Steps between two kept states in group ``n`` (a team size, or ``"cN"``)."""
+        sizes = self.sizes if isinstance(n, int) else self.calibrated_sizes
+        size = n if isinstance(n, int) else int(n[1:])
+        for pair in sizes:
+            if pair[0] == size and len(pair) == 3:
                 return pair[2]
         return self.record_every
+
+    def groups(self) -> list[GameGroup]:
+        """The game groups of every round: ``sizes`` under the recipe's rules, then
+        ``calibrated_sizes`` under the calibrated preset's scenario."""
+        out = [GameGroup(n, n, games, self.every(n), self.rules) for n, games, *_ in self.sizes]
+        if self.calibrated_sizes:
+            calibrated = replace(self.rules, scenario=Rules.from_options("calibrated").scenario)
+            for n, games, *_ in self.calibrated_sizes:
+                key = f"c{n}"
+                out.append(GameGroup(key, n, games, self.every(key), calibrated))
+        return out
 
     @property
     def n_candidates(self) -> int:
@@ -238,6 +276,8 @@ class DaggerConfig:
             and not (f.name in LATER_FIELDS and getattr(self, f.name) == LATER_FIELDS[f.name])
         }
         data["sizes"] = format_sizes(self.sizes)
+        if "calibrated_sizes" in data:
+            data["calibrated_sizes"] = format_sizes(self.calibrated_sizes)
         data["rules"] = self.rules.to_json()
         return data
 

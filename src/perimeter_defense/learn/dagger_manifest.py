@@ -61,16 +61,16 @@ class RunManifest:
         }
         self.runs.append(self.invocation)
 
-    def round_done(self, r: int, states: dict[int, int], cpu0: float) -> None:
+    def round_done(self, r: int, states: dict, cpu0: float) -> None:
         self.cpu[str(r)] = round(time.process_time() - cpu0, 1)
         self.rounds[str(r)] = {
-            str(n): {
-                "games": games,
-                "first_seed": self.config.game_seed(r, n),
-                "states": int(states.get(n, 0)),
-                "record_every": self.config.every(n),
+            str(g.key): {
+                "games": g.games,
+                "first_seed": self.config.game_seed(r, g.key),
+                "states": int(states.get(g.key, 0)),
+                "record_every": g.every,
             }
-            for n, games, *_ in self.config.sizes
+            for g in self.config.groups()
         }
         atomic_write_text(self.path, json.dumps(self.data, indent=1, sort_keys=True) + "\n")
 
