@@ -6,7 +6,9 @@ log per size under ``--out``, so a rerun resumes). A policy whose first game at 
 longer than ``--time-limit`` seconds plays no more games there, and the table says so. The
 table gives each policy's fraction caught (mean ± standard error over games), its captures
 over the expert's, its paired difference in captures per game against ``random`` (mean ±
-standard error) and its seconds per game; the CSV holds the same rows.
+standard error) and its seconds per game; the CSV holds the same rows. A second table looks
+at each policy's first decision (t = 0) of the same games: the share of defenders that pursue
+someone, the share of intruders pursued and, of those, the share pursued by two or more.
 
     NUMBA_NUM_THREADS=1 nice -n 10 python scripts/local_reference_study.py \\
         --sizes 40:10,200:5,1000:3 --seed 30000 --out runs/local-reference \\
@@ -25,9 +27,14 @@ import math
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from perimeter_defense.experiments.evaluation import EvaluationConfig, evaluate
+from perimeter_defense.experiments.pursuit import pursuit_counts
 from perimeter_defense.policies.local_matching import LocalMatchingPolicy
-from perimeter_defense.policies.registry import POLICIES, register_policy
+from perimeter_defense.policies.registry import POLICIES, make_policy, register_policy
+from perimeter_defense.sim.game import Game
+from perimeter_defense.sim.scenarios import sample_scenario
 
 DEFAULT_POLICIES = ("local-matching", "component-matching", "expert", "random")
 COLUMNS = (
@@ -130,6 +137,42 @@ def summarise(found: dict[str, dict], notes: dict[str, str], n: int) -> list[dic
     return rows
 
 
+def first_decisions(policy: str, n: int, games: int, seed: int) -> dict:
+    """Shares of pursuing defenders, pursued intruders and duplicated pursuits at t = 0."""
+    pursuing = pursued = duplicated = 0
+    for s in range(seed, seed + games):
+        game = Game(sample_scenario(n, seed=s))
+        chooser = make_policy(policy)
+        chooser.reset(game, np.random.default_rng(s))
+        d, i, dup = pursuit_counts(chooser.act(game)[0], n)
+        pursuing, pursued, duplicated = pursuing + d, pursued + i, duplicated + dup
+    return {
+        "policy": policy,
+        "team_size": n,
+        "games": games,
+        "pursuing": pursuing / (n * games),
+        "pursued": pursued / (n * games),
+        "duplicated": duplicated / max(pursued, 1),
+    }
+
+
+def decisions_markdown(rows: list[dict]) -> str:
+    lines = [
+        "| policy | N | games | defenders pursuing | intruders pursued | pursued by 2+ |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['policy']} | {r['team_size']} | {r['games']} | {r['pursuing']:.3f} | "
+            f"{r['pursued']:.3f} | {r['duplicated']:.3f} |"
+        )
+    return (
+        "First decision of the same games (t = 0): shares of the defenders that pursue "
+        "someone and of the intruders pursued, and the share of the pursued intruders that "
+        "two or more defenders pursue.\n\n" + "\n".join(lines) + "\n"
+    )
+
+
 def markdown(rows: list[dict], command: str) -> str:
     lines = [
         "| policy | N | games | fraction caught | / expert | captures - random | s / game |",
@@ -169,16 +212,17 @@ def main() -> None:
     args = parser.parse_args()
     register_variants()
     policies = [p for p in args.policies.split(",") if p]
-    rows = []
+    rows, decisions = [], []
     for n, games in args.sizes:
         found, notes = {}, {}
         for policy in policies:
             found[policy], notes[policy] = play(
                 policy, n, games, args.seed, args.out, args.time_limit
             )
+            decisions.append(first_decisions(policy, n, games, args.seed))
         rows += summarise(found, notes, n)
     command = "python " + " ".join(["scripts/local_reference_study.py", *sys.argv[1:]])
-    text = markdown(rows, command)
+    text = markdown(rows, command) + "\n" + decisions_markdown(decisions)
     print(text)
     if args.markdown is not None:
         args.markdown.parent.mkdir(parents=True, exist_ok=True)

@@ -262,6 +262,7 @@ def test_the_study_script_writes_its_table(monkeypatch, tmp_path):
     runpy.run_path(str(SCRIPT), run_name="__main__")
     text = md.read_text()
     assert "| local-matching |" in text and "| random |" in text
+    assert "pursued by 2+" in text
     with open(table) as f:
         rows = list(csv.DictReader(f))
     assert {r["policy"] for r in rows} >= {"local-matching", "component-matching", "expert"}
