@@ -175,6 +175,7 @@ class CoordinationNetwork(nn.Module):
         geo: torch.Tensor,
         src: torch.Tensor,
         dst: torch.Tensor,
+        fused: bool = False,
     ) -> tuple[torch.Tensor, torch.Tensor] | tuple[None, torch.Tensor]:
         """The defender state ``(T, h)`` and the candidates ``z`` that have read it.
 
@@ -200,6 +201,11 @@ class CoordinationNetwork(nn.Module):
             inbox = torch.zeros(t, msg.shape[-1], dtype=msg.dtype).index_add_(0, dst, msg)
             state = state + self.defender_update[r](torch.cat([state, inbox, degree], -1))
         h = z.shape[-1]
+        if fused:  # the joint's first layer on [z, state]: the state's term once per defender
+            first, second = _linears(self.joint)
+            w = first.weight
+            pre = z @ w[:, :h].T + (state @ w[:, h:].T + first.bias).unsqueeze(1)
+            return state, z + second(torch.relu(pre)) * mf
         z = z + self.joint(torch.cat([z, state.unsqueeze(1).expand(-1, z.shape[1], h)], -1)) * mf
         return state, z
 
@@ -325,7 +331,7 @@ class CoordinationNetwork(nn.Module):
         mf = cmask.unsqueeze(-1).to(cand.dtype)
         z = self.encoder(torch.cat([cand, mf], -1)) * mf
         geo = self._edge_geometry(rot, dxyz, src, dst)
-        state, z = self._defender_state(z, cmask, wide, geo, src, dst)
+        state, z = self._defender_state(z, cmask, wide, geo, src, dst, fused=True)
         ctx = self._context(z, cmask, state)
         logits = self._logits(z, ctx, cmask)
         if not cfg.use_messages or cfg.rounds == 0:

@@ -73,6 +73,7 @@ def wide_view(game: Game, obs: Observation) -> np.ndarray:
         np.ascontiguousarray(game.defenders, dtype=np.float64),
         np.ascontiguousarray(azimuth),
         np.ascontiguousarray(dist),
+        np.ascontiguousarray(1.0 / np.maximum(dist + game.radius, 1e-300)),
         np.ascontiguousarray(threshold),
         np.ascontiguousarray(game.intruders, dtype=np.float64),
         game.defender_alive,
@@ -95,7 +96,7 @@ def _finish(game: Game, counts: np.ndarray) -> np.ndarray:
 
 @numba.njit(cache=True)
 def _histogram(
-    defenders, azimuth, dist, threshold, intruders, d_alive, i_alive, r, edges, bands, out
+    defenders, azimuth, dist, inv_r, threshold, intruders, d_alive, i_alive, r, edges, bands, out
 ):  # pragma: no cover - compiled
     # the pair loop of wide_view_reference, fused: sensing (FOV pi: (x - g) . n >= 0), arc
     # bin (counting the edges |arc| has passed), distance band and the reachable test
@@ -129,7 +130,8 @@ def _histogram(
                 while band < bands.shape[0] and dist[g, j] >= bands[band]:
                     band += 1
                 out[g, i, k * PER_BIN + band] += 1.0
-                if cphi * np.cos(theta) > threshold[g, j]:
+                # cos(theta) = cos(psi_A) cos(psi) + sin(psi_A) sin(psi), with no cos call
+                if cphi * (x * c + y * s) * inv_r[g, j] > threshold[g, j]:
                     out[g, i, k * PER_BIN + PER_BIN - 1] += 1.0
             out[g, i, WIDE_CHANNELS - 2] = total
 
