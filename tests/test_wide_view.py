@@ -222,3 +222,23 @@ def test_calibrated_sizes_play_the_annulus_beside_the_recipe_rules():
     assert len({config.game_seed(r, g.key) for g in groups for r in range(3)}) == 9
     assert config.every("c12") == 40 and config.every("c6") == config.record_every
     assert config.to_json()["calibrated_sizes"] == "6:1,12:1:40"
+
+
+@pytest.mark.parametrize("n", [6, 150])
+def test_wide_baselines_choose_among_every_sensed_intruder(n):
+    from perimeter_defense.policies.registry import make_policy, policy_spec
+
+    game = _thinned(n, 7)
+    obs = game.observation()
+    pick = make_policy("random-wide")
+    pick.reset(game, np.random.default_rng(0))
+    targets = pick.act(game)
+    bi, ni = np.nonzero(targets >= 0)
+    assert bi.size and obs.sensed[bi, ni, targets[bi, ni]].all()
+    assert ((targets >= 0) == (obs.sensed.any(-1) & game.defender_alive)).all()
+    best = make_policy("greedy-wide").act(game)
+    p = np.where(obs.sensed & game.alive_pairs(), game.payoffs(), np.inf)
+    has = np.isfinite(p).any(-1)
+    np.testing.assert_array_equal(best[has], np.argmin(p, -1)[has])
+    assert policy_spec("greedy-wide").perception == "wide"
+    assert policy_spec("random").perception == "k-hop"

@@ -54,6 +54,8 @@ POLICY_STYLES: dict[str, PolicyStyle] = {
     "mlp-paper": PolicyStyle("tab:pink", "v"),
     "greedy": PolicyStyle("tab:orange", "P"),
     "random": PolicyStyle("tab:green", "X"),
+    "greedy-wide": PolicyStyle("goldenrod", "p"),
+    "random-wide": PolicyStyle("darkgreen", "x"),
     "local-matching": PolicyStyle("tab:brown", "d"),
     "component-matching": PolicyStyle("tab:olive", "H"),
 }

@@ -1,7 +1,10 @@
 """Decentralised baselines ``greedy`` and ``random`` (rules section 6, paper section 5.3.1).
 
 Both choose among the intruders a defender perceives itself or through its ``K``-hop
-neighbours, and share no intentions.
+neighbours (``view="k-hop"``: the ``N_A^f`` nearest sensed intruders of each, the paper's
+expanded perception), or, as ``greedy-wide`` and ``random-wide`` (``view="wide"``), among
+every intruder the defender senses itself: the view the learned ``gnn`` is given, so each
+comparison can give both sides the same information. Neither shares intentions.
 """
 
 from __future__ import annotations
@@ -9,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import sparse
 
+from perimeter_defense.errors import PerimeterDefenseError
 from perimeter_defense.policies.base import Policy
 from perimeter_defense.sim.game import Game
 from perimeter_defense.sim.perception import (
@@ -22,6 +26,22 @@ from perimeter_defense.sim.perception import (
 #: pair of the whole team: the same distribution, another stream (so results up to it,
 #: N = 128 against 128 intruders, are those of the dense draw).
 RANDOM_DENSE_PAIRS = 128 * 128
+#: What a baseline chooses among (see the module's docstring).
+VIEWS = ("k-hop", "wide")
+
+
+def _check_view(view: str) -> str:
+    if view not in VIEWS:
+        raise PerimeterDefenseError(f"view must be one of {', '.join(VIEWS)}; got {view!r}")
+    return view
+
+
+def sensed_lists(obs) -> sparse.csr_array:
+    """Every intruder each defender senses, as a sparse ``(B N, M)`` 0/1 matrix."""
+    b, n, m = obs.sensed.shape
+    out = sparse.csr_array(obs.sensed.reshape(b * n, m).astype(np.float64))
+    out.sort_indices()
+    return out
 
 
 class GreedyPolicy(Policy):
@@ -32,9 +52,15 @@ class GreedyPolicy(Policy):
 
     name = "greedy"
 
+    def __init__(self, view: str = "k-hop") -> None:
+        self.view = _check_view(view)
+
     def act(self, game: Game) -> np.ndarray:
         obs = game.observation()
         m = game.intruders.shape[1]
+        if self.view == "wide":
+            best, _ = game.lowest_payoff_lists(sensed_lists(obs))
+            return best
         if not sparse_path(obs.team_size * m, SPARSE_PERCEPTION_ABOVE):  # small: dense
             reach = khop_perceived(obs, game.perception_config.hops)
             best, _ = game.lowest_payoff(reach, over="intruders")
@@ -49,6 +75,9 @@ class RandomPolicy(Policy):
 
     name = "random"
 
+    def __init__(self, view: str = "k-hop") -> None:
+        self.view = _check_view(view)
+
     def reset(self, game: Game, rng: np.random.Generator) -> None:
         super().reset(game, rng)
         self.picks = np.full(game.defender_alive.shape, -1, dtype=np.int64)
@@ -59,6 +88,8 @@ class RandomPolicy(Policy):
         m = game.intruders.shape[1]
         if m == 0:
             return np.full((b, n), -1, dtype=np.int64)
+        if self.view == "wide":
+            return self._act_sparse(sensed_lists(obs), b, n)
         if sparse_path(n * m, RANDOM_DENSE_PAIRS):
             return self._act_sparse(khop_reach(obs, game.perception_config.hops, m), b, n)
         reach = khop_perceived(obs, game.perception_config.hops)

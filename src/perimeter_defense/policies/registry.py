@@ -11,6 +11,7 @@ from __future__ import annotations
 import importlib
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from functools import partial
 from typing import Any
 
 from perimeter_defense.errors import PerimeterDefenseError
@@ -21,6 +22,19 @@ from perimeter_defense.policies.local_matching import ComponentMatchingPolicy, L
 from perimeter_defense.policies.negotiated import NEGOTIATE_SUFFIX, NegotiatedPolicy
 
 PolicyFactory = Callable[..., Policy]
+
+#: What a policy may sense, from least to most. Every decentralised policy hears its
+#: communication neighbours besides; ``state`` is the centralised expert's whole game.
+PERCEPTIONS = {
+    "nearest": "its N_A^f nearest sensed intruders (paper section 3.2)",
+    "wide": "every intruder it senses: its N_A^f nearest as candidates, all of them as the"
+    " wide view around the perimeter (learn/wide_view.py)",
+    "k-hop": "the N_A^f nearest sensed intruders of itself and of every defender within K hops"
+    " (paper section 5.3.1's expanded perception)",
+    "component": "every intruder sensed within its connected component of the communication"
+    " graph, and those defenders",
+    "state": "the whole game",
+}
 
 
 @dataclass(frozen=True)
@@ -36,6 +50,19 @@ class PolicySpec:
     """Kind of checkpoint it plays (``"coordination"`` or ``"paper"``), None for none."""
     replan_every: int = 1
     """Default re-planning interval in steps (a plan is also re-made at every event)."""
+    perception: str = "k-hop"
+    """What it may sense, one of :data:`PERCEPTIONS` (a checkpoint may use less)."""
+
+    def __post_init__(self) -> None:
+        if self.perception not in PERCEPTIONS:
+            raise PerimeterDefenseError(
+                f"perception must be one of {', '.join(PERCEPTIONS)}; got {self.perception!r}"
+            )
+        if (self.information == "state") != (self.perception == "state"):
+            raise PerimeterDefenseError(
+                "a centralised policy perceives the whole state, and only it does;"
+                f" got information {self.information!r} with perception {self.perception!r}"
+            )
 
     @property
     def learned(self) -> bool:
@@ -56,29 +83,39 @@ class PolicySpec:
 #: local-matching and component-matching, the decentralised references (the expert's matching
 #: on each defender's local information), decide at 10 Hz as the expert.
 POLICIES: dict[str, PolicySpec | PolicyFactory | str] = {
-    "expert": PolicySpec(ExpertPolicy, "state", replan_every=10),
-    "expert-heading": PolicySpec(HeadingExpertPolicy, "state", replan_every=10),
+    "expert": PolicySpec(ExpertPolicy, "state", replan_every=10, perception="state"),
+    "expert-heading": PolicySpec(HeadingExpertPolicy, "state", replan_every=10, perception="state"),
     "greedy": PolicySpec(GreedyPolicy, replan_every=10),
     "random": PolicySpec(RandomPolicy),
+    "greedy-wide": PolicySpec(
+        partial(GreedyPolicy, view="wide"), replan_every=10, perception="wide"
+    ),
+    "random-wide": PolicySpec(partial(RandomPolicy, view="wide"), perception="wide"),
     "local-matching": PolicySpec(LocalMatchingPolicy, replan_every=10),
-    "component-matching": PolicySpec(ComponentMatchingPolicy, replan_every=10),
+    "component-matching": PolicySpec(
+        ComponentMatchingPolicy, replan_every=10, perception="component"
+    ),
     "gnn": PolicySpec(
         "perimeter_defense.learn.coordination:CoordinationPolicy",
         checkpoint="coordination",
         replan_every=10,
+        perception="wide",
     ),
     "gnn-paper": PolicySpec(
         "perimeter_defense.learn.learned:PaperGNNPolicy",
         checkpoint="paper",
+        perception="nearest",
     ),
     "mlp": PolicySpec(
         "perimeter_defense.learn.coordination:NoCommunicationPolicy",
         checkpoint="coordination",
         replan_every=10,
+        perception="wide",
     ),
     "mlp-paper": PolicySpec(
         "perimeter_defense.learn.learned:PaperMLPPolicy",
         checkpoint="paper",
+        perception="nearest",
     ),
 }
 
