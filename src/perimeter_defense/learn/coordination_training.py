@@ -133,9 +133,10 @@ def coordination_accuracy(model: CoordinationNetwork, groups: dict) -> dict[int,
 def validation_scores(
     model: CoordinationNetwork, groups: dict
 ) -> tuple[dict[int, float], dict[int, float]]:
-    """Per team size: agreement with the expert's label, and the heading error, the mean
+    """Per team size: agreement with the expert's label, and the heading error: the mean
     distance (metres) from the chosen candidate's breaching point to the expert target's,
-    over the defenders told to pursue (NaN where the states carry no gaps)."""
+    beyond that of the nearest candidate's (0 for a perfect choice), over the defenders told
+    to pursue that chose to (NaN where the states carry no gaps)."""
     model.eval()
     acc, err = {}, {}
     with torch.inference_mode():
@@ -152,10 +153,13 @@ def validation_scores(
                     f = x["cmask"].shape[1]
                     gap = torch.from_numpy(g["gap"][idx].reshape(-1, f).astype(np.float32))
                     pursue = ok & (y < f) & (pred < f)
+                    # beyond the nearest candidate's gap: the part a choice can avoid
+                    known = torch.where(x["cmask"] & (gap < GAP_NONE), gap, GAP_NONE)
                     chosen = gap[pursue, pred[pursue]]
-                    chosen = chosen[chosen < GAP_NONE]
-                    miss += float(chosen.sum())
-                    count += int(chosen.numel())
+                    excess = chosen - known[pursue].min(-1).values
+                    excess = excess[chosen < GAP_NONE]
+                    miss += float(excess.sum())
+                    count += int(excess.numel())
             acc[n] = hit / max(tot, 1)
             err[n] = miss / count if count else float("nan")
     return acc, err
