@@ -3,7 +3,8 @@
 Trains one small network per information level on the same recorded states (a ``dagger`` run
 made with ``--wide-view``: its round files hold the wide view and the heading geometry) and
 scores it on held-out whole games, per team size: agreement with the heading label, and the
-heading error (metres from the chosen candidate's breaching point to the expert target's).
+heading error (metres from the chosen candidate's breaching point to the expert target's,
+beyond the nearest candidate's: 0 for a perfect choice).
 
 - ``candidates``: the ten candidates alone, no messages;
 - ``wide``: plus the wide view of everything the defender senses;
