@@ -618,6 +618,8 @@ def _replay(tmp_path, arrays) -> tuple[int, str]:
     [
         ({"length": np.array([0])}, "'length' must lie in"),
         ({"meta": np.array("{not json")}, "'meta' is not JSON"),
+        ({"meta": np.array('{"seed": 1, "seed": 2}')}, "'meta': the key 'seed' is given twice"),
+        ({"defenders_xyz": np.zeros((1, 2, 3))}, "'defenders_xyz' is float64[1, 2, 3]"),
         ({"meta": np.array('{"policy": 5}')}, "meta 'policy' must be str"),
         ({"meta": np.array("[1, 2]")}, "must be a JSON object"),
         ({"dt": np.array(np.nan)}, "'dt' must be one positive finite number"),
@@ -633,7 +635,8 @@ def test_malformed_replays_are_refused_in_one_line(tmp_path, trajectory_arrays, 
 
 
 @pytest.mark.parametrize(
-    "key, bad", [("defenders", np.nan), ("intruders", np.inf), ("time", np.nan)]
+    "key, bad",
+    [("defenders", np.nan), ("intruders", np.inf), ("time", np.nan), ("defenders_xyz", np.nan)],
 )
 def test_nan_or_inf_positions_and_times_in_a_replay_are_refused(
     tmp_path, trajectory_arrays, key, bad

@@ -246,3 +246,24 @@ def test_a_deeply_nested_record_is_refused_by_the_cli(tmp_path, command):
     )
     assert out.returncode == 2, out.stderr
     assert out.stderr.count("\n") == 1 and "nested too deeply" in out.stderr, out.stderr
+
+
+def test_a_key_given_twice_is_refused_wherever_json_is_read(tmp_path):
+    """``json`` keeps the last of a key given twice; every reader refuses it in one line
+    naming the file and the key: records and manifests, config files, the results log."""
+    from perimeter_defense.cli.config import read_table
+    from perimeter_defense.experiments.results import ResultsLog
+    from perimeter_defense.io import read_json
+
+    path = tmp_path / "config.json"
+    path.write_text('{"trials": 3, "nested": {"seed": 1, "seed": 2}}')
+    with pytest.raises(PerimeterDefenseError, match="'seed' is given twice") as info:
+        read_json(path, "run record")
+    assert str(path) in str(info.value) and "\n" not in str(info.value)
+    path.write_text('{"seed": 1, "team-size": 4, "seed": 2}')
+    with pytest.raises(PerimeterDefenseError, match=r"--config .*'seed' is given twice"):
+        read_table(str(path))
+    log = tmp_path / "results.jsonl"
+    log.write_text('{"key": "a", "row": {}, "key": "b"}\n')
+    with pytest.raises(PerimeterDefenseError, match="line 1: the key 'key' is given twice"):
+        ResultsLog(log, repair=False)

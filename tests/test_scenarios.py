@@ -70,6 +70,12 @@ def test_round_trip(tmp_path):
         ('{"radius": 0, "defenders": [[0, 0.1]], "intruders": [[2, 0]]}', "radius"),
         ('{"radius": 1, "defenders": [[0, 0.1]], "intruders": [[2, 0]], "dt": -1}', "dt"),
         ('{"radius": 1, "defenders": [[0, NaN]], "intruders": [[2, 0]]}', "finite"),
+        ('{"radius": 1, "defenders": [], "intruders": [[2, 0]]}', "lists no defenders"),
+        ('{"radius": 1, "defenders": [], "intruders": []}', "lists no defenders"),
+        (
+            '{"radius": 1, "defenders": [[0, 0.1]], "intruders": [[2, 0]], "radius": 2}',
+            "the key 'radius' is given twice",
+        ),
     ],
 )
 def test_malformed_files_are_rejected(tmp_path, text, message):

@@ -263,3 +263,14 @@ def test_train_takes_every_seed_below_2_63_and_at_most_10000_epochs(dataset, tmp
                     "--epochs", 10_000_000)  # fmt: skip
     assert code == 2 and "epochs must be at most 10,000; got 10000000" in err
     assert not (tmp_path / "r2").exists()
+
+
+@pytest.mark.parametrize("value", [40.5, "40", True, 0, None])
+def test_a_part_whose_counts_are_not_whole_numbers_is_refused(dataset, value):
+    """``samples = 40.5`` in a part's config would leave its expected shard count unknown, and
+    a part missing shards would pass as complete: the manifest is refused instead."""
+    edit_manifest(dataset, lambda m: m["parts"]["initial-n4"]["config"].update(samples=value))
+    with pytest.raises(PerimeterDefenseError, match="has samples = .* expected a positive"):
+        load_split(dataset, "train")
+    with pytest.raises(PerimeterDefenseError, match="samples must be an integer; got 40.5"):
+        DatagenConfig(samples=40.5)

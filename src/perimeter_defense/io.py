@@ -339,16 +339,38 @@ def read_input_text(path: str | os.PathLike, what: str, limit: int = MAX_INPUT_B
         raise PerimeterDefenseError(f"{what} {str(path)!r} is not UTF-8 text") from None
 
 
+class DuplicateKeyError(PerimeterDefenseError):
+    """A JSON object that gives one key twice (raised by :func:`unique_keys`)."""
+
+    def __init__(self, key: str) -> None:
+        super().__init__(f"the key {shorten(key)!r} is given twice in one object")
+        self.key = key
+
+
+def unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    """``object_pairs_hook`` of every JSON read: ``json`` keeps the last of a key given twice
+    in silence, so which value was meant is a guess; refuse it instead."""
+    out: dict[str, Any] = {}
+    for key, value in pairs:
+        if key in out:
+            raise DuplicateKeyError(key)
+        out[key] = value
+    return out
+
+
 def read_json(path: str | os.PathLike, what: str, limit: int = MAX_INPUT_BYTES) -> Any:
     """The JSON value of the file ``path``: bounded in size like :func:`read_input_text`,
-    and a one-line error for text that is not JSON or nests too deeply to parse."""
+    and a one-line error for text that is not JSON, nests too deeply to parse, or gives a
+    key twice in one object."""
     text = read_input_text(path, what, limit)
     try:
-        return json.loads(text)
+        return json.loads(text, object_pairs_hook=unique_keys)
     except json.JSONDecodeError as exc:
         raise PerimeterDefenseError(f"{what} {str(path)!r} is not valid JSON: {exc.msg}") from None
     except RecursionError:
         raise PerimeterDefenseError(f"{what} {str(path)!r} is nested too deeply") from None
+    except DuplicateKeyError as exc:
+        raise PerimeterDefenseError(f"{what} {str(path)!r}: {exc}") from None
 
 
 # ----------------------------------------------------------------------------------------

@@ -23,7 +23,7 @@ from typing import Any
 
 from perimeter_defense.cli.options import suggest_option
 from perimeter_defense.errors import PerimeterDefenseError
-from perimeter_defense.io import read_input_text, shorten
+from perimeter_defense.io import DuplicateKeyError, read_input_text, shorten, unique_keys
 
 #: Keys of the files run records hold that follow from the other keys (ignored on replay).
 _DERIVED_EVALUATE = ("game", "perception", "scenario")
@@ -58,13 +58,15 @@ def read_table(path: str) -> dict[str, Any]:
     text = read_input_text(file, "--config file")
     try:
         if suffix == ".json":
-            data = json.loads(text)
+            data = json.loads(text, object_pairs_hook=unique_keys)
         else:
             try:
                 import tomllib
             except ModuleNotFoundError:  # Python 3.10
                 import tomli as tomllib  # type: ignore[no-redef]
             data = tomllib.loads(text)
+    except DuplicateKeyError as exc:  # before ValueError, which it is
+        raise PerimeterDefenseError(f"--config {path!r}: {exc}") from None
     except (ValueError, TypeError) as exc:
         raise PerimeterDefenseError(
             f"--config {path!r} is not valid {suffix[1:]}: {shorten(exc)}"

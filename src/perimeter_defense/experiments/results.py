@@ -18,6 +18,7 @@ from typing import Any, get_type_hints
 
 from perimeter_defense.errors import PerimeterDefenseError
 from perimeter_defense.io import (
+    DuplicateKeyError,
     append_durably,
     atomic_write_text,
     open_log,
@@ -25,6 +26,7 @@ from perimeter_defense.io import (
     read_input_text,
     read_json,
     shorten,
+    unique_keys,
 )
 
 RESULTS_LOG = "results.jsonl"
@@ -160,8 +162,12 @@ class ResultsLog:
                     good += len(line) + 1
                 continue
             try:
-                entry = json.loads(line)
+                entry = json.loads(line, object_pairs_hook=unique_keys)
                 key, row = entry["key"], entry["row"]
+            except DuplicateKeyError as exc:
+                raise PerimeterDefenseError(
+                    f"results log {str(self.path)!r} line {k + 1}: {exc}; delete the line"
+                ) from None
             except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError, RecursionError):
                 if last or all(not rest.strip() for rest in lines[k + 1 :]):
                     break  # a write cut short by a crash

@@ -41,6 +41,7 @@ from perimeter_defense.io import (
     read_json,
     remove_stale_temporaries,
     sha256_file,
+    shorten,
     waiting_lock,
 )
 from perimeter_defense.learn.features import (
@@ -97,14 +98,11 @@ class DatagenConfig:
     as the paper's section 3.4 builds its bipartite graph) or `all` (full information)."""
 
     def __post_init__(self) -> None:
-        for name in (
-            "samples",
-            "team_size",
-            "shard_size",
-            "record_every",
-            "replan_every",
-        ):
-            if getattr(self, name) < 1:
+        for name in ("samples", "team_size", "shard_size", "record_every", "replan_every"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int):  # 40.5 states is a typo
+                raise PerimeterDefenseError(f"{name} must be an integer; got {value!r}")
+            if value < 1:
                 raise PerimeterDefenseError(
                     f"{name} must be at least 1; got {getattr(self, name)!r}"
                 )
@@ -368,6 +366,13 @@ def read_manifest(folder: str | os.PathLike) -> dict:
             raise PerimeterDefenseError(
                 f"{str(path)!r}: 'complete' of part {name!r} must be a bool"
             )
+        for count in ("samples", "shard_size"):  # they give the shards a complete part lists
+            value = part["config"].get(count)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise PerimeterDefenseError(
+                    f"{str(path)!r}: part {name!r} has {count} = {shorten(repr(value))} in its"
+                    " config; expected a positive integer"
+                )
         for entry in part["shards"].values():
             file = entry["file"]
             if not file.endswith(".npz") or "/" in file or "\\" in file or "\0" in file:

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from perimeter_defense.errors import PerimeterDefenseError, check_finite, check_positive
-from perimeter_defense.io import atomic_write_text, read_input_text
+from perimeter_defense.io import DuplicateKeyError, atomic_write_text, read_input_text, unique_keys
 from perimeter_defense.sim.bounds import check_batch_size
 
 #: Largest dome radius (m): beyond it a game's horizon, 20 R / v_A, is beyond any step budget.
@@ -237,8 +237,12 @@ def load_scenario(path: str | os.PathLike) -> Scenario:
         # integers parse as floats: a huge one becomes inf (rejected below), never an
         # OverflowError or Python's limit on integer digits
         data = json.loads(
-            read_input_text(path, "scenario file", MAX_SCENARIO_BYTES), parse_int=float
+            read_input_text(path, "scenario file", MAX_SCENARIO_BYTES),
+            parse_int=float,
+            object_pairs_hook=unique_keys,
         )
+    except DuplicateKeyError as exc:
+        raise PerimeterDefenseError(f"scenario file {str(path)!r}: {exc}") from None
     except json.JSONDecodeError as exc:
         raise PerimeterDefenseError(
             f"scenario file {str(path)!r} is not valid JSON: {exc.msg} at line {exc.lineno}"
@@ -264,7 +268,12 @@ def load_scenario(path: str | os.PathLike) -> Scenario:
     }
     for key, value in overrides.items():
         check_positive(key, value)
-    return Scenario(radius, defenders[None], intruders[None], overrides)
+    scenario = Scenario(radius, defenders[None], intruders[None], overrides)
+    if len(defenders) == 0:  # as --defenders 0: a game without defenders has nobody to play
+        raise PerimeterDefenseError(
+            f"scenario file {str(path)!r} lists no defenders; a game needs at least one"
+        )
+    return scenario
 
 
 def _number(value: object, key: str, path: Path) -> float:

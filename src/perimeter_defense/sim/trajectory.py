@@ -44,7 +44,7 @@ from typing import Any
 import numpy as np
 
 from perimeter_defense.errors import PerimeterDefenseError
-from perimeter_defense.io import atomic_path, read_npz, shorten
+from perimeter_defense.io import DuplicateKeyError, atomic_path, read_npz, shorten, unique_keys
 from perimeter_defense.sim.bounds import MAX_AGENTS
 from perimeter_defense.sim.game import CAPTURED, INTRUDED, Game, GameResult, Snapshot
 from perimeter_defense.sim.geometry import dome_to_cartesian
@@ -317,6 +317,14 @@ def _check_arrays(arrays: dict[str, np.ndarray], where: str) -> dict[str, np.nda
         )
     for key in ("time", "defenders", "intruders"):
         _finite(arrays[key], key, where)
+    xyz = arrays.get("defenders_xyz")
+    if xyz is not None:  # rebuilt from the angles on reading, but a file is read by others too
+        if xyz.shape != (g, t, n, 3) or xyz.dtype.kind != "f":
+            raise PerimeterDefenseError(
+                f"{where}: 'defenders_xyz' is {xyz.dtype}{list(xyz.shape)}; the file's other"
+                f" arrays give numbers of shape {[g, t, n, 3]}"
+            )
+        _finite(xyz, "defenders_xyz", where)
     for key in ("breaching", "defender_breaching"):  # NaN: no breaching point
         if np.isinf(arrays[key]).any():
             raise PerimeterDefenseError(f"{where}: {key!r} holds an infinity")
@@ -374,7 +382,9 @@ def _meta(value: np.ndarray | None, where: str) -> dict[str, Any]:
     if value.shape != () or value.dtype.kind != "U":
         raise PerimeterDefenseError(f"{where}: 'meta' must be one JSON string")
     try:
-        meta = json.loads(str(value))
+        meta = json.loads(str(value), object_pairs_hook=unique_keys)
+    except DuplicateKeyError as exc:
+        raise PerimeterDefenseError(f"{where}: 'meta': {exc}") from None
     except (ValueError, RecursionError):
         raise PerimeterDefenseError(f"{where}: 'meta' is not JSON") from None
     if not isinstance(meta, dict):
