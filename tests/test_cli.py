@@ -322,3 +322,34 @@ def test_an_output_folder_that_is_a_fifo_is_named_as_such(capsys, tmp_path):
     code = main(["evaluate", "--policies", "expert", "--sizes", "4", "--out", str(fifo)])
     err = capsys.readouterr().err
     assert code == 2 and "not a folder (a FIFO" in err, err
+
+
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["simulate", "--animate", "{out}/a.gif", "--fps", "1000000000"], "[1, 240]"),
+        (["simulate", "--fps", "241"], "[1, 240]"),
+        (["simulate", "--render", "{out}/x.png", "--render-3d", "{out}/x.png"], "both write"),
+        (["simulate", "--render", "{out}/x.png", "--render-3d", "{out}/./x.png"], "both write"),
+        (["evaluate", "--out", "{out}/r", "--workers", "1000000000"], "at most 1,024 worker"),
+        (["generate", "--out", "{out}/d", "--samples", "4", "--workers", "2000"], "at most 1,024"),
+        (
+            ["evaluate", "--out", "{out}/r", "--policies", "gnn", "--sizes", "4", "--trials", "1",
+             "--checkpoint", "gnn=a.pt", "--checkpoint", "gnn=b.pt"],
+            "--checkpoint names 'gnn' twice ('a.pt' and 'b.pt')",
+        ),
+        (["simulate", "--config", "{out}/twice.json"], "'seed' is given twice"),
+    ],
+)  # fmt: skip
+def test_values_that_would_be_taken_in_silence_are_refused(capsys, tmp_path, argv, needle):
+    """A frame rate no GIF can hold, two outputs that are one file, a billion workers, a
+    policy given two checkpoints, a config key given twice: one line and exit code 2, before
+    any game is played or file written."""
+    (tmp_path / "twice.json").write_text('{"seed": 1, "team-size": 3, "seed": 2}')
+    argv = [a.replace("{out}", str(tmp_path)) for a in argv]
+    try:
+        code, _, err = run(capsys, *argv)
+    except SystemExit as exc:  # argument types refuse from inside the parser
+        code, err = exc.code, capsys.readouterr().err
+    assert code == 2 and needle in err and err.count("\n") == 1, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["twice.json"]

@@ -20,6 +20,9 @@ from perimeter_defense.errors import PerimeterDefenseError
 
 #: Backends that run the jobs.
 BACKENDS = ("local", "ray")
+#: Most worker processes (``--workers``): each is a process with its own interpreter and
+#: game state, and the estimate printed before a sweep counts their memory.
+MAX_WORKERS = 1024
 RAY_INSTALL_HINT = 'Ray is not installed; install it with: pip install "perimeter-defense[ray]"'
 
 
@@ -32,8 +35,8 @@ def check_backend(backend: str, workers: int | None = None, address: str | None 
         raise PerimeterDefenseError(
             f"unknown backend {backend!r}; choose one of {', '.join(BACKENDS)}"
         )
-    if workers is not None and workers < 1:
-        raise PerimeterDefenseError(f"workers must be at least 1; got {workers!r}")
+    if workers is not None and not 1 <= workers <= MAX_WORKERS:
+        raise PerimeterDefenseError(f"workers must lie in [1, {MAX_WORKERS:,}]; got {workers!r}")
     if address is not None and backend != "ray":
         raise PerimeterDefenseError("--address joins a Ray cluster; it needs --backend ray")
     if backend == "ray":

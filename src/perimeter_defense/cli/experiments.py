@@ -23,6 +23,7 @@ from perimeter_defense.cli.options import (
     positive_int,
     seed_int,
     with_negotiated,
+    worker_count,
 )
 from perimeter_defense.errors import PerimeterDefenseError
 
@@ -195,6 +196,11 @@ def _checkpoint_options(items: Sequence[str]) -> dict[str, str]:
         name, sep, path = item.partition("=")
         if not sep or not name or not path:
             raise PerimeterDefenseError(f"--checkpoint expects POLICY=FILE; got {item!r}")
+        if name in out:  # the last would win in silence
+            raise PerimeterDefenseError(
+                f"--checkpoint names {name!r} twice ({out[name]!r} and {path!r}); give one file"
+                " per policy"
+            )
         out[name] = path
     return out
 
@@ -276,7 +282,7 @@ def add_reproduce(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--seed", type=seed_int, default=0, help="trial t uses seed + t (default: 0)")
     p.add_argument(
-        "--workers", type=positive_int, default=None, help="processes (default: every core)"
+        "--workers", type=worker_count, default=None, help="processes (default: every core)"
     )
     p.add_argument(
         "--no-progress",

@@ -48,6 +48,18 @@ def seed_int(text: str) -> int:
     return value
 
 
+def worker_count(text: str) -> int:
+    """Argument type of ``--workers``: an integer in ``[1, MAX_WORKERS]``."""
+    from perimeter_defense.backends import MAX_WORKERS
+
+    value = positive_int(text)
+    if value > MAX_WORKERS:
+        raise argparse.ArgumentTypeError(
+            f"expected at most {MAX_WORKERS:,} worker processes, got {_shown(text)}"
+        )
+    return value
+
+
 def finite_float(text: str) -> float:
     try:
         value = float(text)
@@ -172,7 +184,7 @@ def add_execution_options(parser: argparse.ArgumentParser, same: str) -> None:
     )
     run.add_argument(
         "--workers",
-        type=positive_int,
+        type=worker_count,
         default=None,
         help="processes (local) or CPUs of a local Ray (default: every core)",
     )

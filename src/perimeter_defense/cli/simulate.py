@@ -174,10 +174,26 @@ def _team_sizes(args: argparse.Namespace) -> tuple[int, int]:
     return n, m
 
 
+#: The options of ``simulate`` that write a file.
+_OUTPUTS = ("render", "render_3d", "animate", "view", "trajectory", "save_scenario")
+
+
 def _check_outputs(args: argparse.Namespace) -> None:
-    from perimeter_defense.plotting.animation import check_animation_path
+    from perimeter_defense.plotting.animation import check_animation_path, check_fps
     from perimeter_defense.plotting.html_view import check_view_path
 
+    seen: dict[Path, str] = {}
+    for dest in _OUTPUTS:  # one file written twice keeps only the last: which is a guess
+        value = getattr(args, dest, None)
+        if value is None:
+            continue
+        option, target = f"--{dest.replace('_', '-')}", Path(value).resolve()
+        if target in seen:
+            raise PerimeterDefenseError(
+                f"{seen[target]} and {option} both write {str(value)!r}; give each its own file"
+            )
+        seen[target] = option
+    check_fps(args.fps)
     check_output_suffix(args.render, ".png", "--render")
     check_output_suffix(args.render_3d, ".png", "--render-3d")
     if args.animate:

@@ -28,6 +28,10 @@ DEFAULT_SIZE = (840, 600)
 #: a few hundred megabytes). MP4 streams its frames through ffmpeg and has no such bound.
 MAX_GIF_PIXELS = 200 * 1280 * 720
 
+#: Frame rates an animation may have: a GIF stores whole milliseconds per frame (0 past
+#: 1000 fps), and no screen shows more than a few hundred.
+MAX_FPS = 240
+
 #: Animation formats by suffix.
 ANIMATION_FORMATS = (".gif", ".mp4")
 
@@ -37,6 +41,14 @@ def _frame_indices(length: int, max_frames: int) -> np.ndarray:
     if length <= max_frames:
         return np.arange(length)
     return np.unique(np.round(np.linspace(0, length - 1, max_frames)).astype(int))
+
+
+def check_fps(fps: object) -> None:
+    """Refuse a frame rate outside ``[1, MAX_FPS]`` (``--fps``)."""
+    if isinstance(fps, bool) or not isinstance(fps, int) or not 1 <= fps <= MAX_FPS:
+        raise PerimeterDefenseError(
+            f"--fps must be a whole number of frames per second in [1, {MAX_FPS}]; got {fps!r}"
+        )
 
 
 def check_animation_path(
@@ -106,8 +118,9 @@ def save_animation(
     """
     if not history:
         raise PerimeterDefenseError("cannot animate an empty history; record the game first")
-    if fps < 1 or max_frames < 1:
-        raise PerimeterDefenseError(f"fps and max_frames must be >= 1; got {fps}, {max_frames}")
+    check_fps(fps)
+    if max_frames < 1:
+        raise PerimeterDefenseError(f"max_frames must be >= 1; got {max_frames}")
     check_animation_path(path, size, max_frames)
     _check_snapshot(history[0], radius)
     mp4 = Path(path).suffix.lower() == ".mp4"
