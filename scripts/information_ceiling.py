@@ -9,6 +9,9 @@ beyond the nearest candidate's: 0 for a perfect choice).
 - ``candidates``: the ten candidates alone, no messages;
 - ``wide``: plus the wide view of everything the defender senses;
 - ``wide+messages``: plus two rounds of defender messages and three of candidate messages;
+- ``wide+defenders``: the wide view plus a histogram of every alive defender of the game
+  around the perimeter (arc bins as the wide view's, three height bands), information no
+  defender has: what knowing where every teammate stands would allow;
 - ``oracle``: the candidates plus the expert target's breaching arc itself (fed in place of
   the wide view's sensed total): what the network makes of the answer, an upper bound.
 
@@ -24,18 +27,53 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from torch import nn
 
-from perimeter_defense.learn.coordination import CoordConfig
+from perimeter_defense.learn import coordination_training as training
+from perimeter_defense.learn.coordination import CoordConfig, CoordinationNetwork
 from perimeter_defense.learn.coordination_training import train_model, validation_scores
 from perimeter_defense.learn.dagger import data_name
-from perimeter_defense.learn.wide_view import WIDE_CHANNELS
+from perimeter_defense.learn.wide_view import ARC_BINS, WIDE_CHANNELS, arc_bins
+from perimeter_defense.sim.geometry import wrap_angle
 
 LEVELS = {
     "candidates": {"use_messages": False},
     "wide": {"use_messages": False, "wide": True},
     "wide+messages": {"wide": True, "defender_rounds": 2, "rounds": 3},
+    "wide+defenders": {"use_messages": False, "wide": True},
     "oracle": {"use_messages": False, "wide": True},
 }
+#: Height bands of the defenders' histogram (metres over the ground).
+HEIGHT_BANDS = (1.0, 3.0)
+TEAM_CHANNELS = ARC_BINS * (len(HEIGHT_BANDS) + 1)
+
+
+def team_view(g: dict, n: int) -> dict:
+    """The wide view with every alive defender's histogram appended (see ``wide+defenders``)."""
+    r = np.sqrt(n / 10)  # the default scenario's radius, R = sqrt(N / 10)
+    psi = np.arctan2(g["rot"][..., 1], g["rot"][..., 0])  # (S, N)
+    height = g["dxyz"][..., 2]  # r_c = 1 m: the position over r_c is in metres
+    alive = g["cmask"].any(-1)
+    arc = r * wrap_angle(psi[:, None, :] - psi[:, :, None])  # (S, i, j): j seen from i
+    band = np.searchsorted(np.asarray(HEIGHT_BANDS), height)  # (S, j)
+    slot = arc_bins(arc) * (len(HEIGHT_BANDS) + 1) + band[:, None, :]
+    s_, i_, j_ = np.nonzero(alive[:, None, :] & alive[:, :, None] & ~np.eye(n, dtype=bool))
+    counts = np.zeros((*psi.shape, TEAM_CHANNELS))
+    np.add.at(counts, (s_, i_, slot[s_, i_, j_]), 1.0)
+    out = dict(g)
+    out["wide"] = np.concatenate([g["wide"], np.log1p(counts).astype(np.float32)], -1)
+    return out
+
+
+class TeamNetwork(CoordinationNetwork):
+    """The coordination network reading the wide view and the defenders' histogram."""
+
+    def __init__(self, config: CoordConfig) -> None:
+        super().__init__(config)
+        h = config.hidden
+        self.wide_encoder = nn.Sequential(
+            nn.Linear(WIDE_CHANNELS + TEAM_CHANNELS, h), nn.ReLU(), nn.Linear(h, h)
+        )
 
 
 def load_rounds(run: Path, rounds: list[int], sizes: list[int]) -> dict[int, dict]:
@@ -75,6 +113,15 @@ def oracle_view(g: dict) -> dict:
     return out
 
 
+def prepare(level: str, g: dict, n: int) -> dict:
+    """The arrays a level's network reads."""
+    if level == "oracle":
+        return oracle_view(g)
+    if level == "wide+defenders":
+        return team_view(g, n)
+    return g
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--run", type=Path, required=True)
@@ -86,12 +133,14 @@ def main() -> None:
     args = p.parse_args()
     torch.set_num_threads(1)
     tr, va = split_last_game(load_rounds(args.run, args.rounds, args.sizes))
+    network = training.CoordinationNetwork
     rows = []
     for level in args.levels:
         extra = LEVELS[level]
         config = CoordConfig(hidden=48, message=32, **{"rounds": 3, **extra})
-        train = {n: oracle_view(g) for n, g in tr.items()} if level == "oracle" else tr
-        held = {n: oracle_view(g) for n, g in va.items()} if level == "oracle" else va
+        train = {n: prepare(level, g, n) for n, g in tr.items()}
+        held = {n: prepare(level, g, n) for n, g in va.items()}
+        training.CoordinationNetwork = TeamNetwork if level == "wide+defenders" else network
         if not config.wide:  # a network without the view reads the arrays it knows
             train = {n: {k: v for k, v in g.items() if k != "wide"} for n, g in train.items()}
             held = {n: {k: v for k, v in g.items() if k != "wide"} for n, g in held.items()}

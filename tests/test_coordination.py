@@ -163,3 +163,21 @@ def test_a_network_saved_before_the_lengths_field_reads_lengths_over_r(tmp_path)
     assert load_coord(path)[0].config.lengths == "radius"
     with pytest.raises(Exception, match="lengths"):
         CoordConfig(lengths="feet")
+
+
+def test_a_configuration_its_weights_do_not_fill_is_refused_before_building(tmp_path):
+    """hidden = 4096 with 16 rounds would build about 6 GB; the weights are checked first."""
+    import time
+
+    from perimeter_defense.learn.coordination import CHECKPOINT_FORMAT, load_coord
+
+    small = CoordinationNetwork(CoordConfig(hidden=8, message=4, rounds=1))
+    config = {**small.config.to_dict(), "hidden": 4096, "rounds": 16}
+    path = tmp_path / "big.pt"
+    torch.save(
+        {"format": CHECKPOINT_FORMAT, "config": config, "state_dict": small.state_dict()}, path
+    )
+    t0 = time.perf_counter()
+    with pytest.raises(Exception, match="state_dict"):
+        load_coord(path)
+    assert time.perf_counter() - t0 < 5

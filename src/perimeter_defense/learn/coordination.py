@@ -38,7 +38,7 @@ import torch
 from torch import nn
 
 from perimeter_defense.errors import PerimeterDefenseError
-from perimeter_defense.learn.checkpoint import read_checkpoint_file
+from perimeter_defense.learn.checkpoint import check_state_tensors, read_checkpoint_file
 from perimeter_defense.learn.coordination_inputs import (
     CAND_CHANNELS,
     LENGTHS,
@@ -424,10 +424,11 @@ def load_coord(path: str | os.PathLike) -> tuple[CoordinationNetwork, dict]:
     try:
         # networks saved before these fields saw lengths over R and no breaching channel
         config = CoordConfig(**{"lengths": "radius", "breaching_feature": False, **data["config"]})
-        state = data["state_dict"]
-        bad = [k for k, v in state.items() if v.is_floating_point() and not torch.isfinite(v).all()]
-        if bad:
-            raise PerimeterDefenseError(f"weights {', '.join(bad[:3])} are not finite")
+        # names, shapes and finiteness checked against a network built on the meta device,
+        # so a configuration its weights do not fill is refused before anything is allocated
+        state = check_state_tensors(
+            data["state_dict"], "state_dict", lambda: CoordinationNetwork(config)
+        )
         model = CoordinationNetwork(config)
         model.load_state_dict(state)
     except (KeyError, TypeError, ValueError, RuntimeError, AttributeError) as exc:
