@@ -25,6 +25,7 @@ def test_every_script_has_a_smoke_test():
         "decision_rate_study.py",
         "docs_figures.py",
         "duplicate_pursuit_study.py",
+        "information_ceiling.py",
         "local_reference_study.py",  # its smoke test: tests/test_local_matching.py
         "paper_units_study.py",
         "scale_study.py",
@@ -183,3 +184,45 @@ def test_scale_study_runs_evaluate_per_variant_and_tabulates(monkeypatch, tmp_pa
     assert [r["variant"] for r in rows] == ["expert", "random", "greedy"]
     assert rows[0]["over_expert"] == 1 and rows[0]["gap_closed"] == 1
     assert "| greedy | 4 | 2 |" in capsys.readouterr().out
+
+
+def test_information_ceiling_scores_every_level_on_a_held_out_game(monkeypatch, tmp_path, capsys):
+    from dataclasses import replace
+
+    from perimeter_defense.learn.dagger import run_dagger
+    from perimeter_defense.learn.dagger_config import DaggerConfig
+
+    config = replace(
+        DaggerConfig(),
+        rounds=0,
+        sizes=((6, 2, 30),),
+        epochs=1,
+        hidden=8,
+        message=4,
+        expert_sees="heading",
+        wide_view=True,
+    )
+    run_dagger(config, tmp_path / "run", log=None)
+    out = tmp_path / "ceiling.json"
+    _run(
+        monkeypatch,
+        "information_ceiling.py",
+        "--run",
+        str(tmp_path / "run"),
+        "--sizes",
+        "6",
+        "--epochs",
+        "1",
+        "--json",
+        str(out),
+    )
+    rows = json.loads(out.read_text())["rows"]
+    assert [r["level"] for r in rows] == [
+        "candidates",
+        "wide",
+        "wide+messages",
+        "wide+defenders",
+        "oracle",
+    ]
+    assert all(0 <= r["accuracy"] <= 1 for r in rows)
+    assert "| oracle |" in capsys.readouterr().out
