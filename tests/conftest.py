@@ -18,3 +18,21 @@ def random_pairs(rng: np.random.Generator, n: int, radius: float = 1.0, r_max: f
     a = rng.uniform(-np.pi, np.pi, n)
     intruders = np.stack([r * np.cos(a), r * np.sin(a)], -1)
     return defenders, intruders
+
+
+def game_rows(game) -> dict[str, np.ndarray]:
+    """Every array of ``game`` and of its quadrotor vehicles that holds one row per game, by
+    name, shaped ``(B, ...)``; found from the attributes, so a field added later is compared
+    too. Vehicle arrays hold one row per vehicle and are regrouped by game."""
+    b, n = game.defender_alive.shape
+    owners = {"": game} if game.vehicles is None else {"": game, "vehicles.": game.vehicles}
+    rows = {}
+    for prefix, owner in owners.items():
+        for name, value in vars(owner).items():
+            if not isinstance(value, np.ndarray):
+                continue
+            if value.shape[:1] == (b,):
+                rows[prefix + name] = value
+            elif value.shape[:1] == (b * n,):
+                rows[prefix + name] = value.reshape(b, n, *value.shape[1:])
+    return rows

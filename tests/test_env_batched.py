@@ -7,8 +7,10 @@ import pytest
 
 pytest.importorskip("pettingzoo")
 
+from conftest import game_rows  # noqa: E402
 from perimeter_defense import PerimeterDefenseError  # noqa: E402
 from perimeter_defense.env import batched_env, parallel_env  # noqa: E402
+from perimeter_defense.sim.game import Game  # noqa: E402
 
 OPTIONS = {"n_defenders": 4, "scenario": "annulus", "replan_every": 3}
 
@@ -142,3 +144,53 @@ def test_bad_arguments_raise():
         b.step(np.zeros((3, 4), dtype=np.int64))
     with pytest.raises(PerimeterDefenseError, match="lie in"):
         b.step(np.full((2, 4), 99))
+
+
+def check_partial_reset(env, reset) -> None:
+    """After ``reset()`` draws game 0 of the batched engine ``env`` anew, every row of game 0
+    is that of a game built from the scenario it drew, and game 1 is untouched."""
+    for _ in range(3):
+        env.step(env.expert_actions())
+    assert env.game.vehicles.error_sum.all() and env.game.steps.all()
+    env.game.payoffs()  # cached at the old state
+    drawn = []
+    draw = env._scenario
+    env._scenario = lambda first, k: drawn.append(draw(first, k)) or drawn[-1]
+    before = {name: value.copy() for name, value in game_rows(env.game).items()}
+    reset()
+    (scenario,) = drawn
+    fresh = Game(scenario, env.game.config, env.game.perception_config)
+    after, want = game_rows(env.game), game_rows(fresh)
+    assert after.keys() == want.keys() and "vehicles.state" in after
+    for name, rows in after.items():
+        np.testing.assert_array_equal(rows[0], want[name][0], err_msg=name)
+        np.testing.assert_array_equal(rows[1], before[name][1], err_msg=name)
+    np.testing.assert_array_equal(env.game.payoffs()[0], fresh.payoffs()[0])
+
+
+QUADROTORS = {"n_defenders": 3, "defender_dynamics": "quadrotor", "replan_every": 10}
+
+
+def test_a_partial_reset_leaves_a_fresh_game_and_the_other_untouched():
+    pytest.importorskip("rotorpy")
+    env = batched_env(2, seed=0, **QUADROTORS)
+    env.reset(seed=0)
+    check_partial_reset(env, lambda: env.reset_games(np.array([True, False])))
+
+
+@pytest.mark.parametrize(
+    "mask",
+    [[0, 1], np.array([0, 1]), [np.nan, False], ["False", True], np.array([True, False, True])]
+    + [[True], "TF", None, np.array([[True], [False]])],
+    ids=["ints", "int-array", "nan", "strings", "too-long", "too-short", "text", "none", "2-d"],
+)
+def test_reset_games_takes_only_one_bool_per_game(mask):
+    env = batched_env(2, **OPTIONS)
+    env.reset(seed=0)
+    before = env.game.intruders.copy()
+    with pytest.raises(PerimeterDefenseError, match=r"boolean array of length 2.*; got "):
+        env.reset_games(mask)
+    np.testing.assert_array_equal(env.game.intruders, before)
+    env.reset_games([np.True_, False])  # real bools, NumPy's too
+    assert not np.array_equal(env.game.intruders[0], before[0])
+    np.testing.assert_array_equal(env.game.intruders[1], before[1])

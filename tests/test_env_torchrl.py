@@ -9,9 +9,11 @@ torch = pytest.importorskip("torch")
 pytest.importorskip("torchrl", reason="torchrl is not installed (the `rl` extra)")
 pytest.importorskip("pettingzoo")
 
+from tensordict import TensorDict  # noqa: E402
 from torchrl.envs.utils import check_env_specs  # noqa: E402
 
 from perimeter_defense.env import parallel_env, torchrl_env  # noqa: E402
+from test_env_batched import QUADROTORS, check_partial_reset  # noqa: E402
 
 SMALL = {"n_defenders": 3, "scenario": "annulus", "replan_every": 5}
 
@@ -47,6 +49,14 @@ def test_partial_reset_keeps_running_games():
     out = env.reset(td)
     torch.testing.assert_close(out["state"][1:], state[1:])
     assert not torch.equal(out["state"][0], state[0])
+
+
+def test_a_reset_mask_leaves_a_fresh_game_and_the_other_untouched():
+    pytest.importorskip("rotorpy")
+    env = torchrl_env(num_envs=2, seed=0, **QUADROTORS)
+    env.reset()
+    mask = TensorDict({"_reset": torch.tensor([[True], [False]])}, batch_size=[2])
+    check_partial_reset(env.engine, lambda: env.reset(mask))
 
 
 def test_seeding_reproduces_rollouts():

@@ -43,13 +43,13 @@ from perimeter_defense.policies.base import Policy
 from perimeter_defense.policies.expert import ExpertPolicy
 from perimeter_defense.sim.bounds import check_batch_size
 from perimeter_defense.sim.game import (
-    ACTIVE,
     CAPTURED,
     INTRUDED,
     Game,
     GameConfig,
     Snapshot,
     apply_overrides,
+    row_mask,
 )
 from perimeter_defense.sim.geometry import wrap_angle
 from perimeter_defense.sim.scenarios import Scenario, sample_scenario
@@ -183,16 +183,16 @@ class BatchedEnv:
         return self.observation()
 
     def reset_games(self, which: np.ndarray) -> Any:
-        """Draw the games where ``which`` (``(B,)`` bool) is true anew; the others go on."""
-        which = np.asarray(which, dtype=bool).reshape(-1)
-        if which.shape != (self.num_envs,):
-            raise PerimeterDefenseError(f"reset mask must have shape ({self.num_envs},)")
+        """Draw the games where ``which`` is true anew; the others go on.
+
+        ``which``: a ``(B,)`` boolean array, or a list of ``B`` bools (``Game.reset_rows``).
+        """
+        which = row_mask(which, self.num_envs)
         if self._game is None or which.all():
             return self.reset()
         k = int(which.sum())
         if k:
-            fresh = self._scenario(self._draw_seed(k), k)
-            _replace_games(self._game, which, fresh)
+            self._game.reset_rows(which, self._scenario(self._draw_seed(k), k))
             self._perception = None
             self.cycles[which] = 0
             self.terminated[which] = False
@@ -539,37 +539,16 @@ def _step_some(
     """``game.step`` that leaves the ``frozen`` games as they are.
 
     The intruders' opponents come from the compiled kernel (the same as the game's own search);
-    steered intruders need none. :class:`Game` skips the games it considers over
-    (``time >= t_max``); lifting a frozen game's clock past the horizon for the duration of the
-    step makes it skip those too.
+    steered intruders need none.
     """
     if intruder_headings is not None:
         opp: np.ndarray | None = np.full(game.intruder_alive.shape, -1, dtype=np.int64)
     else:
         opp = opponents(game, targets)
-    kwargs = {"opponents": opp, "headings": headings, "intruder_headings": intruder_headings}
-    if not frozen.any():
-        return game.step(targets, **kwargs)
-    clock = game.time[frozen].copy()
-    game.time[frozen] = np.inf
-    try:
-        return game.step(targets, **kwargs)
-    finally:
-        game.time[frozen] = clock
-
-
-def _replace_games(game: Game, which: np.ndarray, fresh: Scenario) -> None:
-    """Put the games of ``fresh`` in the rows ``which`` of ``game``, at their start."""
-    if not np.isclose(fresh.radius, game.radius):
-        raise PerimeterDefenseError("a partial reset must keep the dome radius")
-    game.defenders[which] = fresh.defenders
-    game.intruders[which] = fresh.intruders
-    game.defender_alive[which] = True
-    game.intruder_alive[which] = True
-    game.outcome[which] = ACTIVE
-    game.captured_by[which] = -1
-    game.steps[which] = 0
-    game.time[which] = 0.0
-    game.breaching[which] = np.nan
-    game.defender_breaching[which] = np.nan
-    game._cache.clear()  # the per-step cache of observation and payoffs
+    return game.step(
+        targets,
+        opponents=opp,
+        headings=headings,
+        intruder_headings=intruder_headings,
+        frozen=frozen,
+    )

@@ -297,7 +297,7 @@ def decision_latency(
         policy.reset(game, np.random.default_rng(seed))
         act_times, net_times = [], []
         for _ in range(repeats + 1):
-            game._cache.clear()  # time the perception too, as in a fresh step
+            game.clear_cache()  # time the perception too, as in a fresh step
             t0 = time.perf_counter()
             policy.act(game)
             act_times.append(time.perf_counter() - t0)

@@ -14,6 +14,7 @@ import numpy as np
 from scipy import sparse
 
 from perimeter_defense.errors import PerimeterDefenseError, check_positive
+from perimeter_defense.io import shorten
 from perimeter_defense.sim.bounds import check_game_size
 from perimeter_defense.sim.geometry import dome_to_cartesian
 from perimeter_defense.sim.payoffs import csr_argmin, lazy_argmin, negative_payoffs, solve_matrix
@@ -32,6 +33,20 @@ from perimeter_defense.sim.spatial import threat_argmin
 INTRUDER_STRATEGIES = ("matched", "threat", "radial")
 
 ACTIVE, CAPTURED, INTRUDED, UNRESOLVED = 0, 1, 2, 3
+
+#: The arrays of :class:`Game` with one row per game (its vehicles keep their own).
+ROW_STATE = (
+    "defenders",
+    "intruders",
+    "defender_alive",
+    "intruder_alive",
+    "outcome",
+    "captured_by",
+    "steps",
+    "time",
+    "breaching",
+    "defender_breaching",
+)
 
 
 @dataclass(frozen=True)
@@ -195,12 +210,51 @@ class Game:
     def batch(self) -> int:
         return int(self.defenders.shape[0])
 
+    def reset_rows(self, which: object, scenario: Scenario) -> None:
+        """Start the games where ``which`` is true anew from ``scenario``; the others go on.
+
+        ``which``: ``(B,)`` bool (see :func:`row_mask`); ``scenario``: one game per true entry,
+        in order, with this game's team sizes and radius. Each chosen row then holds what
+        ``Game(scenario, ...)`` holds, its vehicles' state and tracking statistics included.
+        """
+        which = row_mask(which, self.batch)
+        self._check_fresh(which, scenario)
+        fresh = Game(scenario, self.config, self.perception_config)
+        for name in ROW_STATE:
+            getattr(self, name)[which] = getattr(fresh, name)
+        if self.vehicles is not None and fresh.vehicles is not None:
+            self.vehicles.reset_rows(which, fresh.vehicles)
+        self.clear_cache()  # the observation and payoffs of the old rows
+
+    def _check_fresh(self, which: np.ndarray, scenario: Scenario) -> None:
+        """Refuse a scenario that does not fit the rows it would fill."""
+        if not isinstance(scenario, Scenario):
+            raise PerimeterDefenseError(
+                f"reset_rows needs a Scenario; got {shorten(repr(scenario))}"
+            )
+        want = (int(which.sum()), *self.defenders.shape[1:2], self.intruders.shape[1])
+        got = (scenario.games, scenario.n_defenders, scenario.n_intruders)
+        if got != want:
+            raise PerimeterDefenseError(
+                f"the scenario holds {got[0]} game(s) of {got[1]} vs {got[2]}; the reset needs "
+                f"{want[0]} of {want[1]} vs {want[2]}"
+            )
+        if not np.isclose(scenario.radius, self.radius):
+            raise PerimeterDefenseError(
+                f"a partial reset must keep the dome radius {self.radius!r}; the scenario's "
+                f"is {float(scenario.radius)!r}"
+            )
+
     @property
     def done(self) -> np.ndarray:
         """``(B,)`` bool: no intruder alive, or the horizon reached."""
         return ~self.intruder_alive.any(axis=1) | (self.time >= self.t_max - 1e-9)
 
     # -- quantities shared by the policies and the intruders within one step ----------------
+    def clear_cache(self) -> None:
+        """Forget the observation and payoffs computed at this state (recomputed when asked)."""
+        self._cache.clear()
+
     def payoffs(self) -> np.ndarray:
         """``(B, N, M)`` payoff of every pair of alive agents, ``+inf`` where either is dead."""
         if "payoffs" not in self._cache:
@@ -368,6 +422,7 @@ class Game:
         opponents: np.ndarray | None = None,
         headings: np.ndarray | None = None,
         intruder_headings: np.ndarray | None = None,
+        frozen: np.ndarray | None = None,
     ) -> np.ndarray:
         """Advance every unfinished game by ``dt``.
 
@@ -381,6 +436,8 @@ class Game:
             intruder_headings: optional ``(B, M)`` azimuth of the base-circle point each
                 intruder runs to in a straight line, whatever its opponent; NaN where the
                 intruder follows its strategy (intruders as learning agents).
+            frozen: optional ``(B,)`` bool, games that stand still this step although they
+                are not over (finished games of an environment, waiting for their reset).
 
         Returns:
             ``(B,)`` bool, games in which an agent was consumed this step.
@@ -391,6 +448,8 @@ class Game:
         if targets.shape != (b, n):
             raise PerimeterDefenseError(f"targets must have shape {(b, n)}; got {targets.shape}")
         active = ~self.done
+        if frozen is not None:
+            active &= ~row_mask(frozen, b, "frozen")
         if opponents is None:
             opponents = self.intruder_opponents(targets)
         nu = cfg.speed_ratio
@@ -505,7 +564,7 @@ class Game:
 
         self.steps += active
         self.time = np.where(active, self.steps * cfg.dt, self.time)
-        self._cache.clear()
+        self.clear_cache()
         return event
 
     def snapshot(self, targets: np.ndarray | None = None) -> Snapshot:
@@ -542,6 +601,26 @@ class Game:
                 **(point_summary() if self.vehicles is None else self.vehicles.summary()),
             },
         )
+
+
+def row_mask(which: object, batch: int, what: str = "reset mask") -> np.ndarray:
+    """``which`` as a ``(batch,)`` bool array: a boolean array or a list or tuple of real bools.
+
+    Anything else is refused: a cast by truthiness would take ``[0, 1, 2]`` as games 1 and 2
+    and NaN or ``"False"`` as true.
+    """
+    if isinstance(which, np.ndarray):
+        fits = which.dtype == bool and which.shape == (batch,)
+    elif isinstance(which, (list, tuple)):
+        fits = len(which) == batch and all(isinstance(v, (bool, np.bool_)) for v in which)
+    else:
+        fits = False
+    if not fits:
+        raise PerimeterDefenseError(
+            f"{what} must be a boolean array of length {batch} (one entry per game); "
+            f"got {shorten(repr(which))}"
+        )
+    return np.array(which, dtype=bool)
 
 
 def move_on_dome(defenders: np.ndarray, target_azimuth: np.ndarray, angle: float) -> np.ndarray:

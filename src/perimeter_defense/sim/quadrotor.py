@@ -329,6 +329,15 @@ class Vehicles:
         """``(B, N, 3)`` true positions."""
         return self.state[:, 0:3].reshape(*self.shape, 3)
 
+    def reset_rows(self, which: np.ndarray, fresh: Vehicles) -> None:
+        """Put the vehicles of ``fresh`` (one game per true entry of ``which`` ``(B,)``) in
+        those games: their state, plan velocity and tracking statistics."""
+        own = np.repeat(which, self.shape[1])  # state rows are vehicles, game after game
+        self.state[own] = fresh.state
+        self.mean_velocity[own] = fresh.mean_velocity
+        for name in ("max_error", "error_sum", "error_count", "violated"):
+            getattr(self, name)[which] = getattr(fresh, name)
+
     def track(self, before: np.ndarray, after: np.ndarray, flying: np.ndarray) -> np.ndarray:
         """Fly one game step following the plan from ``before`` to ``after`` (``(B, N, 2)`` dome
         points); only vehicles where ``flying`` ``(B, N)`` is true move. Returns the ``(B, N)``
