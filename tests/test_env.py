@@ -284,6 +284,29 @@ def test_empty_slot_and_missing_actions_hold():
     np.testing.assert_array_equal(e.game.defenders, before)
 
 
+@pytest.mark.parametrize(
+    "actions, needle",
+    [
+        ({"bogus": 0}, r"unknown agent\(s\) \['bogus'\] in actions; the agents are defender_0"),
+        ({"defender_0": 0, 7: 1}, r"unknown agent\(s\) \[7\]"),
+        (None, "keyed by agent names; got None"),
+        ([0, 1], r"keyed by agent names; got \[0, 1\]"),
+        ("defender_0", "keyed by agent names; got 'defender_0'"),
+    ],
+    ids=["unknown-name", "int-name", "none", "list", "string"],
+)
+def test_step_refuses_actions_not_keyed_by_agent_names_even_when_finished(actions, needle):
+    e = parallel_env(**SMALL, replan_every=50)
+    e.reset(seed=0)
+    with pytest.raises(PerimeterDefenseError, match=needle):
+        e.step(actions)
+    while e.agents:
+        e.step(e.expert_actions())
+    with pytest.raises(PerimeterDefenseError, match=needle):
+        e.step(actions)
+    e.step({"defender_0": 0})  # an agent that already left is known: ignored
+
+
 def test_bad_actions_and_agents_raise():
     e = parallel_env(**SMALL)
     with pytest.raises(PerimeterDefenseError, match="reset"):

@@ -77,6 +77,7 @@ Example::
 from __future__ import annotations
 
 import warnings
+from collections.abc import Mapping
 from typing import Any
 
 import gymnasium
@@ -333,9 +334,7 @@ class PerimeterDefenseEnv(ParallelEnv):
         straight at the dome. Actions for agents that already left are ignored.
         """
         self._require_game()
-        unknown = [a for a in actions if a not in self._member]
-        if unknown:
-            raise PerimeterDefenseError(f"unknown agent(s) {unknown}; agents are {self.agents}")
+        self._check_actions(actions)
         acting = self.agents[:]
         engine = self.engine
         discrete = self.action_type == "discrete"
@@ -467,6 +466,20 @@ class PerimeterDefenseEnv(ParallelEnv):
         if agent not in self._member:
             raise PerimeterDefenseError(
                 f"unknown agent {agent!r}; agents are {', '.join(self.possible_agents)}"
+            )
+
+    def _check_actions(self, actions: object) -> None:
+        """Refuse actions that are not keyed by agent names (PettingZoo's API), whether or not
+        the game is over: a name that is no agent's would otherwise be dropped in silence."""
+        if not isinstance(actions, Mapping):
+            raise PerimeterDefenseError(
+                f"actions must be a dict keyed by agent names; got {shorten(repr(actions))}"
+            )
+        unknown = [a for a in actions if a not in self._member]
+        if unknown:
+            raise PerimeterDefenseError(
+                f"unknown agent(s) {shorten(unknown)} in actions; the agents are "
+                f"{shorten(', '.join(self.possible_agents), 200)}"
             )
 
     def _require_game(self) -> Game:
