@@ -7,6 +7,7 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -353,3 +354,140 @@ def test_values_that_would_be_taken_in_silence_are_refused(capsys, tmp_path, arg
         code, err = exc.code, capsys.readouterr().err
     assert code == 2 and needle in err and err.count("\n") == 1, err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["twice.json"]
+
+
+# ----------------------------------------------------------------------------------------
+# output folders: another run's results are replaced only with --overwrite
+
+
+def _contents(folder):
+    """Every file below ``folder`` and its bytes (lock files aside)."""
+    return {
+        str(p.relative_to(folder)): p.read_bytes()
+        for p in sorted(folder.rglob("*"))
+        if p.is_file() and not p.name.endswith(".lock")
+    }
+
+
+def _refused(capsys, argv, folder, holds):
+    """``argv`` ends with one line on stderr naming ``folder`` and what it ``holds``, and
+    leaves every file of the folder as it was."""
+    before = _contents(folder)
+    code, _, err = run(capsys, *argv)
+    assert code == 2 and err.count("\n") == 1, err
+    assert f"'{folder}' holds {holds}" in err and "--overwrite to replace it" in err, err
+    assert _contents(folder) == before
+
+
+SWEEP = ["--sizes", "2", "--trials", "1", "--workers", "1", "--no-progress"]
+
+
+@pytest.mark.parametrize("foreign", ["another-sweep", "only-a-results-csv"])
+def test_evaluate_refuses_another_sweeps_folder_unless_asked_to_overwrite(
+    capsys, tmp_path, foreign
+):
+    out = tmp_path / "sweep"
+    if foreign == "another-sweep":
+        assert main(["evaluate", "--out", str(out), "--policies", "greedy", *SWEEP]) == 0
+        holds = "config.json, results.csv, results.json, results.jsonl of a sweep with other"
+    else:
+        out.mkdir()
+        (out / "results.csv").write_text("policy,team_size\nmine,3\n")
+        holds = "results.csv without the config.json"
+    capsys.readouterr()
+    argv = ["evaluate", "--out", str(out), "--policies", "random", *SWEEP]
+    _refused(capsys, argv, out, holds)
+    code, out_text, _ = run(capsys, *argv, "--overwrite")
+    assert code == 0 and "1 played now" in out_text
+    logged = (out / "results.jsonl").read_text().splitlines()
+    assert len(logged) == 1 and '"policy": "random"' in logged[0]  # the old sweep's rows went
+    assert [r["policy"] for r in json.loads((out / "results.json").read_text())] == ["random"]
+    code, out_text, _ = run(capsys, *argv)  # the same settings resume
+    assert code == 0 and "0 played now, 1 from the log" in out_text
+
+
+def test_generate_replaces_a_part_of_other_settings_only_with_overwrite(capsys, tmp_path):
+    data = tmp_path / "data"
+    argv = ["generate", "--team-size", "3", "--shard-size", "20", "--out", str(data)]
+    argv += ["--workers", "1", "--no-progress"]
+    assert main([*argv, "--samples", "40"]) == 0
+    capsys.readouterr()
+    _refused(capsys, [*argv, "--samples", "60"], data, "part 'initial-n3' made with other settings")
+    assert main([*argv, "--samples", "60", "--overwrite"]) == 0
+    manifest = json.loads((data / "manifest.json").read_text())
+    assert manifest["parts"]["initial-n3"]["config"]["samples"] == 60
+    assert len(list(data.glob("initial-n3-*.npz"))) == 3
+
+
+def _dagger_argv(out, *more):
+    return ["dagger", "--out", str(out), "--rounds", "0", "--sizes", "3:1", "--epochs", "1", *more]
+
+
+def test_dagger_refuses_to_export_onto_a_file_of_its_own_run(capsys, tmp_path):
+    out = tmp_path / "run"
+    out.mkdir()
+    (tmp_path / "alias").symlink_to(out)
+    for export in (out / "model-round0.pt", tmp_path / "alias" / "model-round0.pt"):
+        code, _, err = run(capsys, *_dagger_argv(out, "--export", str(export)))
+        assert code == 2 and err.count("\n") == 1, err
+        assert "is model-round0.pt of the run folder" in err and "which the run writes" in err
+    assert list(out.iterdir()) == []
+
+
+def _dagger_record(tmp_path, **recipe):
+    from perimeter_defense.cli import build_parser
+    from perimeter_defense.cli.learning import dagger_config
+    from perimeter_defense.learn.dagger import RUN_FORMAT
+
+    args = build_parser().parse_args(_dagger_argv(tmp_path))
+    return {"format": RUN_FORMAT, "dagger_config": {**dagger_config(args).to_json(), **recipe}}
+
+
+def test_dagger_refuses_another_runs_folder_and_overwrite_clears_it_first(
+    capsys, tmp_path, monkeypatch
+):
+    other = tmp_path / "other-recipe"
+    other.mkdir()
+    (other / "config.json").write_text(json.dumps(_dagger_record(tmp_path, epochs=7)))
+    for name in ("data-round0.npz", "model-round4.pt", "log.txt"):
+        (other / name).write_bytes(b"old")
+    dataset = tmp_path / "dataset"
+    dataset.mkdir()
+    (dataset / "manifest.json").write_text('{"format": "a dataset"}')
+    _refused(capsys, _dagger_argv(other), other, "config.json, data-round0.npz, log.txt")
+    _refused(capsys, _dagger_argv(dataset), dataset, "manifest.json without the config.json")
+    seen = []
+
+    def dagger(config, out, **_):
+        seen.append(sorted(p.name for p in Path(out).iterdir()))
+        return {"rounds": []}
+
+    monkeypatch.setattr("perimeter_defense.learn.dagger.run_dagger", dagger)
+    assert main(_dagger_argv(other, "--overwrite")) == 0
+    assert seen == [[".dagger.lock"]]  # the other recipe's files went before the run started
+
+
+def test_reproduce_refuses_another_configurations_report(capsys, tmp_path, monkeypatch):
+    from dataclasses import asdict
+
+    from perimeter_defense.experiments import report
+
+    out = tmp_path / "report"
+    out.mkdir()
+    ours = asdict(report.sized_config("quick", sizes=[2], trials=1))
+    (out / "reproduce.json").write_text(json.dumps({"config": {**ours, "trials": 5}}))
+    (out / "REPORT.md").write_text("the other report")
+    argv = ["reproduce", "--quick", "--sizes", "2", "--trials", "1", "--out", str(out)]
+    _refused(capsys, argv, out, "REPORT.md, reproduce.json of a reproduction with other settings")
+
+    def stop(run):
+        raise PerimeterDefenseError("stopped after the folder was claimed")
+
+    monkeypatch.setattr(report, "_availability", stop)
+    code, _, err = run(capsys, *argv, "--overwrite")
+    assert code == 2 and "stopped after the folder was claimed" in err
+    assert not (out / "REPORT.md").exists()
+    record = json.loads((out / "reproduce.json").read_text())
+    assert record == json.loads(json.dumps({"config": ours}))
+    code, _, err = run(capsys, *argv)  # the same settings, cut short before: resumed
+    assert code == 2 and "stopped after the folder was claimed" in err

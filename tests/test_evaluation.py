@@ -253,3 +253,17 @@ def test_a_second_sweep_into_the_same_folder_is_refused(tmp_path):
         with pytest.raises(PerimeterDefenseError, match="in use by another running command"):
             ev.evaluate(config, tmp_path, progress=False)
     assert not (tmp_path / "results.jsonl").exists()
+
+
+def test_overwrite_replaces_another_sweep_and_its_log(tmp_path):
+    first = ev.EvaluationConfig(policies=("greedy",), sizes=(2,), trials=2)
+    second = ev.EvaluationConfig(policies=("greedy",), sizes=(2,), trials=1)
+    ev.evaluate(first, tmp_path, workers=1, progress=False)
+    with pytest.raises(PerimeterDefenseError, match=r"other settings \(evaluation.trials\)"):
+        ev.evaluate(second, tmp_path, workers=1, progress=False)
+    assert len(json.loads((tmp_path / "results.json").read_text())) == 2
+    again = ev.evaluate(second, tmp_path, workers=1, progress=False, overwrite=True)
+    assert again.computed == 1  # the log went with the other sweep: nothing is reused
+    assert len((tmp_path / results.RESULTS_LOG).read_text().splitlines()) == 1
+    config = json.loads((tmp_path / "config.json").read_text())
+    assert config["evaluation"]["trials"] == 1

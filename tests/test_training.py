@@ -135,3 +135,41 @@ def test_a_dataset_too_small_to_split_is_one_line(tmp_path):
     with pytest.raises(PerimeterDefenseError, match="no (train|val) states"):
         train(folder, tmp_path / "run", TrainConfig(epochs=1))
     assert not (tmp_path / "run").exists()
+
+
+def test_another_runs_folder_is_refused_before_any_work_unless_overwritten(dataset, tmp_path):
+    run = tmp_path / "run"
+    train(dataset, run, TrainConfig(epochs=1, batch_size=16))
+    before = {p.name: p.read_bytes() for p in run.iterdir() if p.is_file()}
+    other = TrainConfig(epochs=2, batch_size=16)
+    with pytest.raises(
+        PerimeterDefenseError,
+        match=r"holds best.pt, config.json, last.pt, metrics.csv of a training run with other"
+        r" settings \(train_config.epochs\); .*--overwrite",
+    ):
+        train(dataset, run, other)
+    assert {p.name: p.read_bytes() for p in run.iterdir() if p.is_file()} == before
+    with pytest.raises(PerimeterDefenseError, match="exclude each other"):
+        train(dataset, run, other, resume=True, overwrite=True)
+    result = train(dataset, run, other, overwrite=True)
+    assert [m["epoch"] for m in result["metrics"]] == [1, 2]
+    again = train(dataset, run, other)  # the same settings: trained again, as before
+    assert [m["val_accuracy"] for m in again["metrics"]] == [
+        m["val_accuracy"] for m in result["metrics"]
+    ]
+    sweep = tmp_path / "sweep"
+    sweep.mkdir()
+    (sweep / "config.json").write_text('{"evaluation": {}, "run": {}}')
+    with pytest.raises(PerimeterDefenseError, match="config.json of another kind of run"):
+        train(dataset, sweep, other)
+
+
+def test_train_refuses_to_export_onto_a_file_of_its_run(dataset, tmp_path, capsys):
+    from perimeter_defense.cli import main
+
+    (tmp_path / "run").mkdir()
+    argv = ["train", "--data", str(dataset), "--out", str(tmp_path / "run"), "--epochs", "1"]
+    assert main([*argv, "--export", str(tmp_path / "run" / "last.pt")]) == 2
+    err = capsys.readouterr().err
+    assert "is last.pt of the run folder" in err and err.count("\n") == 1
+    assert list((tmp_path / "run").iterdir()) == []

@@ -17,6 +17,7 @@ from __future__ import annotations
 import contextlib
 import errno
 import fcntl
+import fnmatch
 import hashlib
 import io
 import json
@@ -26,7 +27,7 @@ import stat
 import tempfile
 import zipfile
 import zlib
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import IO, Any
 
@@ -243,6 +244,109 @@ def waiting_lock(path: str | os.PathLike) -> Iterator[None]:
             fcntl.flock(fd, fcntl.LOCK_UN)
     finally:
         os.close(fd)
+
+
+# ----------------------------------------------------------------------------------------
+# output folders: another run's results are replaced only when the user asks
+
+
+def check_run_folder(
+    folder: str | os.PathLike,
+    outputs: Iterable[str],
+    record: str,
+    settings: Callable[[Any], Any],
+    wanted: Any,
+    what: str,
+    overwrite: bool = False,
+) -> None:
+    """Refuse, before any work, a run folder that holds another run's results; with
+    ``overwrite``, remove those results instead, so that the folder never mixes two runs.
+
+    ``outputs``: the names (``fnmatch`` patterns) of the files the run writes into ``folder``;
+    ``record``: the one of them that names the run's settings, which ``settings`` picks out of
+    its JSON (``None``: a record of another kind of run) to compare with ``wanted``; ``what``:
+    the run in words (``"sweep"``). A folder holding none of the outputs, or a record of the
+    same settings (the same run, resumed), is left as it is.
+    """
+    folder = Path(folder)
+    held = held_outputs(folder, outputs)
+    if not held:
+        return
+    if record in held:
+        reason = _other_settings(folder / record, settings, wanted, what)
+    else:
+        reason = f"without the {record} that would name its settings"
+    if reason is None:
+        return
+    if overwrite:
+        for name in held:
+            (folder / name).unlink()
+        return
+    raise other_run_error(folder, ", ".join(held), reason)
+
+
+def held_outputs(folder: Path, outputs: Iterable[str]) -> list[str]:
+    """The names in ``folder`` that match one of the patterns ``outputs``, sorted."""
+    patterns = list(outputs)
+    try:
+        names = [entry.name for entry in os.scandir(folder)]
+    except (FileNotFoundError, NotADirectoryError):
+        return []
+    return sorted(n for n in names if any(fnmatch.fnmatchcase(n, p) for p in patterns))
+
+
+def _other_settings(
+    path: Path, settings: Callable[[Any], Any], wanted: Any, what: str
+) -> str | None:
+    """Why the record at ``path`` is not one of ``wanted``'s settings; None when it is."""
+    try:
+        stored = settings(read_json(path, f"{what} record"))
+    except PerimeterDefenseError as exc:
+        return f"whose {path.name} cannot be read ({exc})"
+    if stored is None:
+        return f"of another kind of run ({path.name} is not a {what}'s record)"
+    wanted = json.loads(json.dumps(wanted, default=str))  # tuples as lists, as read back
+    if stored == wanted:
+        return None
+    keys = _changed_keys(stored, wanted) if isinstance(stored, dict) else []
+    return f"of a {what} with other settings" + (f" ({shorten(', '.join(keys))})" if keys else "")
+
+
+def _changed_keys(old: dict, new: dict, prefix: str = "") -> list[str]:
+    """The dotted keys at which two JSON objects differ (``evaluation.trials``)."""
+    keys: list[str] = []
+    for key in sorted(set(old) | set(new), key=str):
+        a, b = old.get(key), new.get(key)
+        if a == b:
+            continue
+        if isinstance(a, dict) and isinstance(b, dict):
+            keys += _changed_keys(a, b, f"{prefix}{key}.")
+        else:
+            keys.append(f"{prefix}{key}")
+    return keys
+
+
+def other_run_error(folder: str | os.PathLike, holds: str, reason: str) -> PerimeterDefenseError:
+    """The one refusal of a folder holding another run's results (``holds``, ``reason``)."""
+    return PerimeterDefenseError(
+        f"{shorten(str(folder), 200)!r} holds {shorten(holds, 200)} {reason}; use another"
+        " folder, the same settings to resume, or --overwrite to replace it"
+    )
+
+
+def check_not_a_run_file(
+    path: str | os.PathLike, folder: str | os.PathLike, outputs: Iterable[str], option: str
+) -> None:
+    """Refuse an extra output (``--export``) that is one of the files the run writes into its
+    own folder (compared after resolving links): the run would replace it, or it the run's."""
+    target = Path(path).resolve()
+    ours = any(fnmatch.fnmatchcase(target.name, p) for p in outputs)
+    if ours and target.parent == Path(folder).resolve():
+        raise PerimeterDefenseError(
+            f"{option} {shorten(str(path), 200)!r} is {target.name} of the run folder "
+            f"{shorten(str(folder), 200)!r}, which the run writes itself; export to a file"
+            " of another name or folder"
+        )
 
 
 # ----------------------------------------------------------------------------------------

@@ -39,7 +39,6 @@ from perimeter_defense.cli.learning import (
 from perimeter_defense.cli.options import (
     check_output_folder,
     check_output_suffix,
-    check_sweep,
     explicit_dests,
     suggest_option,
     user_message,
@@ -155,8 +154,6 @@ def main(argv: Sequence[str] | None = None) -> int:
             check_output_folder(args.out, "--out")
         if getattr(args, "save_scenario", None):
             check_output_suffix(args.save_scenario, ".json", "--save-scenario")
-        if args.command == "evaluate":
-            check_sweep(args)
         return COMMANDS[args.command][1](args)
     except BrokenPipeError:
         return closed_pipe()

@@ -12,11 +12,13 @@ from perimeter_defense.cli.options import (
     add_game_options,
     add_list_option,
     add_negotiate_option,
+    add_overwrite_option,
     add_preset_option,
     build_game_config,
     build_rules,
     build_scenario_config,
     check_output_suffix,
+    check_sweep,
     finite_float,
     name_item,
     plural,
@@ -186,6 +188,9 @@ def add_evaluate(sub: argparse._SubParsersAction) -> None:
         default=10,
         help="N_A^f, intruders each defender perceives (default: 10)",
     )
+    add_overwrite_option(
+        p, "another sweep's config.json, results.csv, results.json and results.jsonl in --out"
+    )
     add_execution_options(p, "both give the same rows")
     add_game_options(p)
 
@@ -226,6 +231,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
     from perimeter_defense.experiments.tables import tables_markdown
 
     config = _evaluation_config(args)
+    check_sweep(args, config)
     result = evaluate(
         config,
         args.out,
@@ -233,6 +239,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
         workers=args.workers,
         address=args.address,
         progress=not args.no_progress and sys.stderr.isatty(),
+        overwrite=args.overwrite,
     )
     print(tables_markdown(result.rows))
     print(
@@ -290,6 +297,9 @@ def add_reproduce(sub: argparse._SubParsersAction) -> None:
         help="hide the progress bars (shown only on a terminal)",
     )
     add_preset_option(p)
+    add_overwrite_option(
+        p, "another configuration's report in --out, with its sweeps, datasets and networks"
+    )
     p.add_argument(
         "--quadrotor",
         action="store_true",
@@ -313,6 +323,7 @@ def run_reproduce(args: argparse.Namespace) -> int:
         args.out,
         workers=args.workers,
         progress=not args.no_progress and sys.stderr.isatty(),
+        overwrite=args.overwrite,
     )
     print(f"report written to {path}")
     if args.quadrotor:

@@ -8,6 +8,7 @@ import sys
 
 from perimeter_defense.cli.options import (
     add_execution_options,
+    add_overwrite_option,
     add_preset_option,
     build_rules,
     check_output_suffix,
@@ -17,6 +18,7 @@ from perimeter_defense.cli.options import (
     seed_int,
 )
 from perimeter_defense.errors import PerimeterDefenseError
+from perimeter_defense.io import check_not_a_run_file, check_run_folder, run_folder_lock
 
 #: Most game states one ``generate`` part may record: about 24 GB of shards at N = 10 (2.4 kB a
 #: state), and ``train`` holds a whole dataset in memory.
@@ -110,6 +112,7 @@ def add_generate(sub: argparse._SubParsersAction) -> None:
         default=20,
         help="keep one state every this many steps of a rollout (default: 20)",
     )
+    add_overwrite_option(p, "the part of --out made with other settings (its shards)")
     add_execution_options(p, "both write the same shards")
 
 
@@ -141,6 +144,7 @@ def run_generate(args: argparse.Namespace) -> int:
         progress=not args.no_progress and sys.stderr.isatty(),
         backend=args.backend,
         address=args.address,
+        overwrite=args.overwrite,
     )
     print("\n".join(summary_lines(part)))
     print(f"dataset in {args.out}")
@@ -197,6 +201,9 @@ def add_train(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--resume", action="store_true", help="continue from the run's last.pt (default: off)"
     )
+    add_overwrite_option(
+        p, "another run's config.json, best.pt, last.pt and metrics.csv in --out (no --resume)"
+    )
     p.add_argument(
         "--export",
         default=None,
@@ -228,9 +235,11 @@ def paper_model(text: str) -> str:
 
 def run_train(args: argparse.Namespace) -> int:
     from perimeter_defense.learn.checkpoint import export_checkpoint
-    from perimeter_defense.learn.training import TrainConfig, train
+    from perimeter_defense.learn.training import RUN_FILES, TrainConfig, train
 
     check_output_suffix(args.export, ".pt", "--export")
+    if args.export:
+        check_not_a_run_file(args.export, args.out, RUN_FILES, "--export")
     config = TrainConfig(
         model=args.model,
         hops=args.hops,
@@ -248,6 +257,7 @@ def run_train(args: argparse.Namespace) -> int:
         resume=args.resume,
         progress=not args.no_progress and sys.stderr.isatty(),
         allow_incomplete=args.allow_incomplete,
+        overwrite=args.overwrite,
     )
     for row in result["metrics"]:
         print(
@@ -471,8 +481,10 @@ def add_dagger(sub: argparse._SubParsersAction) -> None:
         "--export",
         default=None,
         metavar="FILE.pt",
-        help="also write the last round's network to this file (default: none)",
+        help="also write the last round's network to this file, not one the run writes"
+        " (default: none)",
     )
+    add_overwrite_option(p, "another recipe's run in --out (its config.json, rounds and logs)")
     g = p.add_argument_group("game")
     add_preset_option(g)
     g.add_argument(
@@ -544,6 +556,7 @@ def run_dagger(args: argparse.Namespace) -> int:
     config = dagger_config(args)  # checked before PyTorch is imported: refusals stay fast
     from perimeter_defense.learn.dagger import run_dagger as dagger
 
+    _check_dagger_outputs(config, args.out, args.export, args.overwrite)
     command = shlex.join(["perimeter-defense", *getattr(args, "argv", sys.argv[1:])])
     result = dagger(
         config,
@@ -554,3 +567,37 @@ def run_dagger(args: argparse.Namespace) -> int:
     )
     print(f"{len(result['rounds'])} rounds; networks in {args.out}")
     return 0
+
+
+def _check_dagger_outputs(config, out: str, export: str | None, overwrite: bool) -> None:
+    """Before the run starts: ``--export`` is no file the run writes, and ``--out`` holds no
+    other run's results (``io.check_run_folder``; ``--overwrite`` removes them)."""
+    from pathlib import Path
+
+    from perimeter_defense.learn import dagger
+
+    writes = [*dagger.run_files(config), dagger.LOG_TEXT]
+    if export:
+        check_not_a_run_file(export, out, [*writes, dagger.LOCK_FILE], "--export")
+    folder = Path(out)
+    if not folder.is_dir():
+        return
+    with run_folder_lock(folder, dagger.LOCK_FILE):  # a running dagger's files are never removed
+        check_run_folder(
+            folder,
+            [*writes, "data-round*.npz", "model-round*.pt"],  # an older recipe's rounds too
+            dagger.CONFIG_FILE,
+            _dagger_recipe,
+            config.to_json(),
+            "DAgger run",
+            overwrite,
+        )
+
+
+def _dagger_recipe(record: object) -> object:
+    """The recipe a DAgger run's ``config.json`` records (None for another kind of record)."""
+    from perimeter_defense.learn.dagger import RUN_FORMAT
+
+    if not isinstance(record, dict) or record.get("format") != RUN_FORMAT:
+        return None
+    return record.get("dagger_config")

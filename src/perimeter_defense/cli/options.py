@@ -200,6 +200,15 @@ def add_execution_options(parser: argparse.ArgumentParser, same: str) -> None:
     )
 
 
+def add_overwrite_option(parser: Any, replaces: str) -> None:
+    """``--overwrite``: replace another run's results in the output folder (else refused)."""
+    parser.add_argument(
+        "--overwrite",
+        action="store_true",
+        help=f"replace {replaces} (default: refused; a rerun with the same settings resumes)",
+    )
+
+
 def add_negotiate_option(parser: Any) -> None:
     """``--negotiate``: add each decentralised policy's negotiated variant to the list."""
     parser.add_argument(
@@ -415,8 +424,10 @@ def announce(what: str, estimate: Any) -> None:
         print(f"perimeter-defense: {what}: {describe(estimate)} at most", file=sys.stderr)
 
 
-def check_sweep(args: argparse.Namespace) -> None:
-    """Bounds and the estimate of a sweep (``evaluate``): games in all, projected cost."""
+def check_sweep(args: argparse.Namespace, config: Any) -> None:
+    """Bounds, the output folder and the estimate of a sweep (``evaluate``, its
+    ``EvaluationConfig``): games in all, projected cost."""
+    from perimeter_defense.experiments.evaluation import check_sweep_folder
     from perimeter_defense.experiments.results import RESULTS_LOG, ResultsLog
     from perimeter_defense.policies.registry import policy_spec
     from perimeter_defense.sim.bounds import (
@@ -449,4 +460,6 @@ def check_sweep(args: argparse.Namespace) -> None:
     log = Path(args.out) / RESULTS_LOG if getattr(args, "out", None) else None
     if log is not None and log.exists():
         ResultsLog(log, repair=False)  # a damaged log is refused before any estimate
+    if not args.overwrite:  # so is another sweep's folder (evaluate removes it under its lock)
+        check_sweep_folder(config, args.out)
     announce(f"{len(policies) * len(sizes) * trials:,} games", total)

@@ -38,6 +38,7 @@ from perimeter_defense.experiments.results import (
 )
 from perimeter_defense.io import (
     atomic_write_text,
+    check_run_folder,
     exclusive_lock,
     remove_stale_temporaries,
     sha256_file,
@@ -406,12 +407,15 @@ def evaluate(
     workers: int | None = None,
     address: str | None = None,
     progress: bool = True,
+    overwrite: bool = False,
 ) -> EvaluationResult:
     """Run a sweep, resuming from ``out/results.jsonl``, and write its tables of rows.
 
     Writes ``results.csv``, ``results.json`` (one row per game, table order) and
     ``config.json`` (the resolved configuration) into ``out``, each atomically. Several
     configurations (a radius sweep, say) run as one pool of cells, rows in the order given.
+    A folder holding another sweep's results is refused before any game (see
+    :func:`check_sweep_folder`), unless ``overwrite`` replaces that sweep, its log included.
     """
     start = time.perf_counter()
     configs = [config] if isinstance(config, EvaluationConfig) else list(config)
@@ -426,6 +430,7 @@ def evaluate(
         if out_path is not None:
             # two sweeps into one folder would play every game twice and log it twice
             stack.enter_context(exclusive_lock(out_path / ".evaluate.lock", str(out_path)))
+            check_sweep_folder(configs, out_path, overwrite)
             remove_stale_temporaries(out_path, (CONFIG_JSON, RESULTS_CSV, RESULTS_JSON))
             write_config(configs, out_path, backend=backend, workers=workers, address=address)
         rows, computed = run_cells(
@@ -498,15 +503,45 @@ def run_cells(
     return [rows[key[cell]] for cell in cells], len(todo)
 
 
-def write_config(
-    configs: EvaluationConfig | Sequence[EvaluationConfig], out: Path, **run: Any
-) -> None:
-    """Write the resolved configuration of a sweep as ``out/config.json``."""
+def sweep_record(configs: EvaluationConfig | Sequence[EvaluationConfig]) -> dict[str, Any]:
+    """The resolved configuration of a sweep, as ``config.json`` holds it besides ``run``."""
     configs = [configs] if isinstance(configs, EvaluationConfig) else list(configs)
     resolved = []
     for config in configs:
         stages = config.rules.to_json()
         stages["game"]["replan_every"] = config.to_json()["replan_every"]
         resolved.append({"evaluation": config.to_json(), **stages})
-    data = {**resolved[0], "run": run} if len(resolved) == 1 else {"sweeps": resolved, "run": run}
+    return resolved[0] if len(resolved) == 1 else {"sweeps": resolved}
+
+
+def write_config(
+    configs: EvaluationConfig | Sequence[EvaluationConfig], out: Path, **run: Any
+) -> None:
+    """Write the resolved configuration of a sweep as ``out/config.json``."""
+    data = {**sweep_record(configs), "run": run}
     atomic_write_text(out / CONFIG_JSON, json.dumps(data, indent=2) + "\n")
+
+
+def check_sweep_folder(
+    configs: EvaluationConfig | Sequence[EvaluationConfig],
+    out: str | os.PathLike,
+    overwrite: bool = False,
+) -> None:
+    """Refuse a folder holding another sweep's results (``io.check_run_folder``): a
+    ``config.json`` of other settings, or results without one; ``overwrite`` removes them."""
+    check_run_folder(
+        out,
+        (CONFIG_JSON, RESULTS_CSV, RESULTS_JSON, RESULTS_LOG),
+        CONFIG_JSON,
+        _sweep_settings,
+        sweep_record(configs),
+        "sweep",
+        overwrite,
+    )
+
+
+def _sweep_settings(record: Any) -> dict[str, Any] | None:
+    """A sweep's ``config.json`` without its ``run`` (the workers may change on a resume)."""
+    if not isinstance(record, dict) or not ({"evaluation", "sweeps"} & set(record)):
+        return None
+    return {k: v for k, v in record.items() if k != "run"}

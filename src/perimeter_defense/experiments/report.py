@@ -43,7 +43,7 @@ from perimeter_defense.experiments.tables import (
     tables_csv,
     tables_markdown,
 )
-from perimeter_defense.io import atomic_path, atomic_write_text
+from perimeter_defense.io import atomic_path, atomic_write_text, check_run_folder
 from perimeter_defense.policies.registry import make_policy, policy_spec, split_spec
 from perimeter_defense.sim.game import Game
 from perimeter_defense.sim.presets import preset_options
@@ -51,6 +51,10 @@ from perimeter_defense.sim.scenarios import radius_for, sample_scenario
 
 MODES = ("quick", "full")
 
+#: The record of a reproduction's settings, written first (timings and availability last).
+RECORD_FILE = "reproduce.json"
+#: The files ``reproduce`` writes at the top of its folder (figures and sweeps below it).
+REPORT_FILES = ("REPORT.md", RECORD_FILE, "tables.csv", "tables.md", "claims.json")
 #: Large sizes of ``reproduce --full`` and their paired games: (N, games).
 LARGE_SWEEP = ((200, 10), (500, 5), (1000, 3))
 #: Policies played at the large sizes.
@@ -223,6 +227,7 @@ class _Run:
     config: ReproduceConfig
     workers: int | None
     progress: bool
+    overwrite: bool = False
     available: list[str] = field(default_factory=list)
     unavailable: dict[str, str] = field(default_factory=dict)
     checkpoints: dict[str, str] = field(default_factory=dict)
@@ -232,6 +237,30 @@ class _Run:
 
 # ----------------------------------------------------------------------------------------
 # the steps
+
+
+def _claim_folder(run: _Run) -> None:
+    """Refuse a folder holding another reproduction's report (``overwrite`` replaces it),
+    then record this one's settings first, so that a run cut short resumes as this one."""
+    check_run_folder(
+        run.out,
+        REPORT_FILES,
+        RECORD_FILE,
+        _reproduce_settings,
+        asdict(run.config),
+        "reproduction",
+        run.overwrite,
+    )
+    run.out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(run.out / RECORD_FILE, _record_text({"config": asdict(run.config)}))
+
+
+def _reproduce_settings(record: Any) -> Any:
+    return record.get("config") if isinstance(record, dict) else None
+
+
+def _record_text(record: dict[str, Any]) -> str:
+    return json.dumps(record, indent=1) + "\n"
 
 
 def _availability(run: _Run) -> None:
@@ -254,7 +283,13 @@ def _sweep(
     run: _Run, name: str, config: EvaluationConfig | list[EvaluationConfig]
 ) -> list[dict[str, Any]]:
     start = time.perf_counter()
-    result = evaluate(config, run.out / "sweeps" / name, workers=run.workers, progress=run.progress)
+    result = evaluate(
+        config,
+        run.out / "sweeps" / name,
+        workers=run.workers,
+        progress=run.progress,
+        overwrite=run.overwrite,
+    )
     run.timings[name] = time.perf_counter() - start
     return result.rows
 
@@ -301,6 +336,7 @@ def _train_network(
         data,
         workers=run.workers or os.cpu_count() or 1,
         progress=run.progress,
+        overwrite=run.overwrite,
     )
     result = training.train(
         data,
@@ -309,6 +345,7 @@ def _train_network(
             model=model, epochs=epochs, seed=run.config.seed, max_train_samples=max_train_samples
         ),
         progress=run.progress,
+        overwrite=run.overwrite,
     )
     return str(result["best"]), int(result["train_samples"])
 
@@ -466,18 +503,22 @@ def reproduce(
     out: str | os.PathLike = "report",
     workers: int | None = None,
     progress: bool = True,
+    overwrite: bool = False,
 ) -> Path:
     """Run the experiments of ``config`` (default ``sized_config("quick")``) and write
     ``out/REPORT.md``; returns its path.
 
     Sweeps resume from their results logs, so an interrupted ``reproduce`` rerun with the
-    same configuration only plays the games it had not finished.
+    same configuration only plays the games it had not finished. A folder holding another
+    configuration's report is refused before any work, unless ``overwrite`` replaces it (and
+    every sweep, dataset part and training run of it that another configuration made).
     """
 
     start = time.perf_counter()
     config = config if config is not None else sized_config("quick")
     out = Path(out)
-    run = _Run(out, config, workers, progress)
+    run = _Run(out, config, workers, progress, overwrite)
+    _claim_folder(run)
     if config.mode == "full":
         _full_models(run)
     _availability(run)
@@ -540,17 +581,15 @@ def reproduce(
     path = out / "REPORT.md"
     atomic_write_text(path, text)
     atomic_write_text(
-        out / "reproduce.json",
-        json.dumps(
+        out / RECORD_FILE,
+        _record_text(
             {
                 "config": asdict(config),
                 "timings": run.timings,
                 "available": run.available,
                 "unavailable": run.unavailable,
                 "checkpoints": run.checkpoints,
-            },
-            indent=1,
-        )
-        + "\n",
+            }
+        ),
     )
     return path

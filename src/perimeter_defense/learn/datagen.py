@@ -36,7 +36,9 @@ from perimeter_defense.io import (
     atomic_write_bytes,
     atomic_write_text,
     exclusive_lock,
+    held_outputs,
     npz_arrays,
+    other_run_error,
     read_input_bytes,
     read_json,
     remove_stale_temporaries,
@@ -476,6 +478,7 @@ def generate(
     max_new_shards: int | None = None,
     backend: str = "local",
     address: str | None = None,
+    overwrite: bool = False,
 ) -> dict:
     """Write (or complete) one part of a dataset; returns the part's manifest entry.
 
@@ -488,10 +491,12 @@ def generate(
             call with the same configuration, as after an interruption).
         backend: ``local`` or ``ray`` (see :func:`perimeter_defense.backends.execute`).
         address: Ray cluster to join (``ray`` only; default a local Ray).
+        overwrite: replace the part when the folder holds it made with other settings.
 
     Raises:
-        PerimeterDefenseError: the folder already holds this part with another configuration,
-            or the backend options are wrong (Ray missing, ``address`` without ``ray``).
+        PerimeterDefenseError: the folder already holds this part with another configuration
+            (without ``overwrite``), or the backend options are wrong (Ray missing,
+            ``address`` without ``ray``).
     """
     check_backend(backend, workers, address)
     folder = Path(folder)
@@ -501,7 +506,9 @@ def generate(
     with exclusive_lock(
         folder / f".{config.part}.lock", f"part {config.part!r} of {str(folder)!r}"
     ):
-        return _generate_part(config, folder, workers, progress, max_new_shards, backend, address)
+        return _generate_part(
+            config, folder, workers, progress, max_new_shards, backend, address, overwrite
+        )
 
 
 def _update_manifest(folder: Path, name: str, part: dict) -> None:
@@ -512,6 +519,18 @@ def _update_manifest(folder: Path, name: str, part: dict) -> None:
         atomic_write_text(folder / MANIFEST, json.dumps(manifest, indent=1) + "\n")
 
 
+def _drop_part(folder: Path, name: str) -> None:
+    """Remove part ``name`` of a dataset: its manifest entry, then its shards (an entry always
+    names a complete file)."""
+    with waiting_lock(folder / ".manifest.lock"):
+        remove_stale_temporaries(folder, [MANIFEST])
+        manifest = read_manifest(folder)
+        manifest["parts"].pop(name, None)
+        atomic_write_text(folder / MANIFEST, json.dumps(manifest, indent=1) + "\n")
+    for shard in held_outputs(folder, [f"{name}-[0-9]*.npz"]):
+        (folder / shard).unlink()
+
+
 def _generate_part(
     config: DatagenConfig,
     folder: Path,
@@ -520,6 +539,7 @@ def _generate_part(
     max_new_shards: int | None,
     backend: str,
     address: str | None,
+    overwrite: bool,
 ) -> dict:
     remove_stale_temporaries(folder, [shard_name(config.part, i) for i in range(config.n_shards)])
     with waiting_lock(folder / ".manifest.lock"):
@@ -527,11 +547,13 @@ def _generate_part(
     wanted = config.to_json()
     part = manifest["parts"].get(config.part)
     if part is not None and part["config"] != wanted:
-        changed = sorted(k for k in wanted if part["config"].get(k) != wanted[k])
-        raise PerimeterDefenseError(
-            f"{str(folder)!r} already holds part {config.part!r} made with other settings "
-            f"({', '.join(changed)}); use another folder or the same settings to resume"
-        )
+        if not overwrite:
+            changed = sorted(k for k in wanted if part["config"].get(k) != wanted[k])
+            raise other_run_error(
+                folder, f"part {config.part!r}", f"made with other settings ({', '.join(changed)})"
+            )
+        _drop_part(folder, config.part)
+        part = None
     if part is None:
         part = {"config": wanted, "shards": {}}
     todo = []

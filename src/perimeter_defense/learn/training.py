@@ -36,6 +36,7 @@ from torch import nn
 from perimeter_defense.errors import PerimeterDefenseError
 from perimeter_defense.io import (
     atomic_write_text,
+    check_run_folder,
     read_input_bytes,
     remove_stale_temporaries,
     run_folder_lock,
@@ -330,6 +331,7 @@ def train(
     resume: bool = False,
     progress: bool = False,
     allow_incomplete: bool = False,
+    overwrite: bool = False,
 ) -> dict:
     """Train a network on a demonstration dataset; returns the final metrics and paths.
 
@@ -341,10 +343,16 @@ def train(
         progress: show progress bars.
         allow_incomplete: train on parts that ``generate`` has not finished writing (refused
             by default, as a dataset that is still growing or was cut short).
+        overwrite: replace the files of another run (other recipe or data) in ``out``;
+            without it such a folder is refused before any work.
     """
+    if resume and overwrite:
+        raise PerimeterDefenseError(
+            "resume (continue the run in the folder) and overwrite (replace it) exclude each other"
+        )
     out = Path(out)
     with run_folder_lock(out, ".train.lock"):
-        return _train(data, out, config, resume, progress, allow_incomplete)
+        return _train(data, out, config, resume, progress, allow_incomplete, overwrite)
 
 
 def _train(
@@ -354,10 +362,24 @@ def _train(
     resume: bool,
     progress: bool,
     allow_incomplete: bool,
+    overwrite: bool,
 ) -> dict:
     out = Path(out)
     perception, team_sizes, features, model_config = _config_for(data, config, allow_incomplete)
     manifest_sha = hashlib.sha256(read_input_bytes(Path(data) / MANIFEST, "manifest")).hexdigest()
+    record = {
+        "format": CHECKPOINT_FORMAT,
+        "model_config": model_config.to_dict(),
+        "feature_config": asdict(features),
+        "perception": _perception_dict(perception),
+        "train_config": asdict(config),
+        "team_sizes": team_sizes,
+        "data_sha256": manifest_sha,
+    }
+    if not resume:  # a resume checks last.pt against the recipe and the data itself
+        check_run_folder(
+            out, RUN_FILES, "config.json", _run_settings, record, "training run", overwrite
+        )
     torch.manual_seed(config.seed)
     model = build_model(model_config)
     optimizer = torch.optim.Adam(
@@ -396,17 +418,7 @@ def _train(
     n_train, n_val = sum(map(len, train_data)), sum(map(len, val_data))
     if n_train == 0:
         raise PerimeterDefenseError(f"dataset {str(data)!r} has an empty training split")
-    meta = {
-        "format": CHECKPOINT_FORMAT,
-        "model_config": model_config.to_dict(),
-        "feature_config": asdict(features),
-        "perception": _perception_dict(perception),
-        "train_config": asdict(config),
-        "team_sizes": team_sizes,
-        "data": str(data),
-        "data_sha256": manifest_sha,
-        "train_samples": n_train,
-    }
+    meta = {**record, "data": str(data), "train_samples": n_train}
     out.mkdir(parents=True, exist_ok=True)
     remove_stale_temporaries(out, RUN_FILES)
     atomic_write_text(out / "config.json", json.dumps(meta, indent=1, default=str) + "\n")
@@ -498,6 +510,14 @@ def _write_metrics(path: Path, metrics: list[dict]) -> None:
     for row in metrics:
         w.writerow({k: row[k] for k in METRIC_FIELDS})
     atomic_write_text(path, buffer.getvalue())
+
+
+def _run_settings(record: object) -> dict | None:
+    """What a training run's ``config.json`` records of its recipe and data (not the data's
+    path, which may move, nor the sample count it implies)."""
+    if not isinstance(record, dict) or record.get("format") != CHECKPOINT_FORMAT:
+        return None
+    return {k: v for k, v in record.items() if k not in ("data", "train_samples")}
 
 
 def _tensorboard(out: Path):
