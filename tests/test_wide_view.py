@@ -242,3 +242,29 @@ def test_wide_baselines_choose_among_every_sensed_intruder(n):
     np.testing.assert_array_equal(best[has], np.argmin(p, -1)[has])
     assert policy_spec("greedy-wide").perception == "wide"
     assert policy_spec("random").perception == "k-hop"
+
+
+def test_the_windowed_expert_is_the_expert_with_a_wide_window_and_local_with_a_narrow_one():
+    from perimeter_defense.policies.expert import ExpertPolicy, window_assignment, window_mask
+
+    game = Game(sample_scenario(60, seed=8))
+    wide = window_assignment(game, 1000.0)
+    np.testing.assert_array_equal(wide, ExpertPolicy().act(game))
+    narrow = window_assignment(game, 1.0)
+    b, i = np.nonzero(narrow >= 0)
+    assert b.size and window_mask(game, 1.0)[b, i, narrow[b, i]].all()
+    obs = game.observation()
+    labels = label_states(game, obs, "window", window=1.0)
+    f = obs.candidates.shape[-1]
+    assert ((labels.label >= -1) & (labels.label <= f)).all()
+
+
+def test_expert_window_is_registered_as_centralised_and_plays():
+    from perimeter_defense.policies.registry import make_policy, policy_spec
+    from perimeter_defense.policies.rollout import play
+
+    assert policy_spec("expert-window").information == "state"
+    result = play(sample_scenario(8, seed=1), make_policy("expert-window", window=1.5), seed=1)
+    assert result.captures.shape == (1,)
+    with pytest.raises(Exception, match="window"):
+        make_policy("expert-window", window=0)

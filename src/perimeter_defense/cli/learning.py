@@ -449,8 +449,18 @@ def add_dagger(sub: argparse._SubParsersAction) -> None:
         "--expert-sees",
         default=d.expert_sees,
         choices=EXPERT_SEES,
-        help="labelling expert: full matching (all), or each defender matched among its "
-        f"candidates (default: {d.expert_sees})",
+        help="labelling expert: full matching (all), each defender matched among its"
+        " candidates (candidates), the full matching with outside targets as the candidate"
+        " heading the same way (heading), or heading with the matching restricted to"
+        f" --label-window metres of arc (window) (default: {d.expert_sees})",
+    )
+    p.add_argument(
+        "--label-window",
+        type=finite_float,
+        default=d.label_window,
+        metavar="METRES",
+        help="under --expert-sees window: the arc along the perimeter around each defender"
+        f" within which the labelling expert may give it a target (default: {d.label_window})",
     )
     p.add_argument(
         "--rollout-hold",
@@ -548,6 +558,7 @@ def dagger_config(args: argparse.Namespace):
         aim_weight=args.aim_weight,
         validation=args.validation,
         calibrated_sizes=args.calibrated_sizes,
+        label_window=args.label_window,
     )
 
 

@@ -23,7 +23,7 @@ from perimeter_defense.learn.features import (
     perceive_as,
 )
 from perimeter_defense.learn.wide_view import WIDE_CHANNELS, wide_view
-from perimeter_defense.policies.expert import expert_assignment, heading_geometry
+from perimeter_defense.policies.expert import expert_assignment, heading_geometry, window_mask
 from perimeter_defense.sim.game import Game
 from perimeter_defense.sim.geometry import dome_to_cartesian, wrap_angle
 from perimeter_defense.sim.perception import Observation, perceived
@@ -47,7 +47,7 @@ def candidate_channels(breaching: bool) -> int:
 
 #: Who labels the states: the full matching, each defender matched among its candidates, or
 #: the full matching with outside targets turned into the candidate heading the same way.
-EXPERT_SEES = ("all", "candidates", "heading")
+EXPERT_SEES = ("all", "candidates", "heading", "window")
 #: Units of the lengths a network sees: metres (scale-free at the default density) or over R.
 LENGTHS = ("metres", "radius")
 #: Largest length, in metres, fed to a ``lengths="metres"`` network (the far side of a
@@ -244,10 +244,21 @@ def label_states(
     sees: str = "all",
     incumbent: np.ndarray | None = None,
     keep_bonus: float = 0.0,
+    window: float = 2.0,
 ) -> StateLabels:
-    """The labels of :func:`expert_labels` with the heading geometry beside them."""
+    """The labels of :func:`expert_labels` with the heading geometry beside them.
+
+    ``sees="window"``: the expert's matching with each defender restricted to intruders within
+    ``window`` metres of its azimuth (:func:`~perimeter_defense.policies.expert.window_mask`),
+    then heading labels as ``"heading"``: targets near the defender, which its own view can
+    predict, at almost no cost in pairs at the default density."""
     p = game.negative_payoffs()
-    mask = perceived(obs) if sees == "candidates" else None
+    if sees == "candidates":
+        mask = perceived(obs)
+    elif sees == "window":
+        mask = window_mask(game, window)
+    else:
+        mask = None
     targets = np.full(p.shape[:2], -1, dtype=np.int64)
     for k in range(game.batch):
         targets[k] = expert_assignment(
@@ -261,7 +272,7 @@ def label_states(
     out = np.where(status == LABELLED, label, -1).astype(np.int64)
     out = np.where(status == NO_TARGET, f, out)
     gap, arc = heading_geometry(game, obs, targets)
-    if sees == "heading":
+    if sees in ("heading", "window"):
         lost = (status == NOT_A_CANDIDATE) & obs.candidate_mask.any(-1)
         nearest = np.where(np.isfinite(gap).any(-1), np.argmin(gap, axis=-1), -1)
         out = np.where(lost, nearest, out)

@@ -117,6 +117,7 @@ def collect(
     keep_bonus: float = 0.0,
     breaching: bool = True,
     wide: bool = False,
+    window: float = 2.0,
 ) -> dict[str, np.ndarray]:
     """States of ``games`` N-vs-N games played by ``policy`` under ``rules``, one kept every
     ``record_every`` steps, each labelled by the expert (``rules``: default ``Rules()``).
@@ -149,7 +150,7 @@ def collect(
                 breaching=breaching,
                 wide=wide,
             )
-            labels = label_states(game, obs, label_sees, prev, keep_bonus)
+            labels = label_states(game, obs, label_sees, prev, keep_bonus, window)
             label = labels.label.reshape(games, n)
             live = ~game.done
             f = obs.candidates.shape[-1]
@@ -533,5 +534,6 @@ def _collect_round(
             keep_bonus=config.keep_bonus,
             breaching=config.breaching_feature,
             wide=config.wide_view,
+            window=config.label_window,
         )
     return new

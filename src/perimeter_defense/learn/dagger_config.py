@@ -43,6 +43,7 @@ LATER_FIELDS = {
     "aim_weight": 0.0,
     "validation": "states",
     "calibrated_sizes": (),
+    "label_window": 2.0,
 }
 #: Seeds of the calibrated games lie this far from the recipe's own.
 CALIBRATED_SEED_OFFSET = 500_000
@@ -102,8 +103,9 @@ class DaggerConfig:
     seed: int = 0
     """Seed of the games, the initial weights and the batch order."""
     expert_sees: str = "all"
-    """Who labels: all (the full matching), candidates (each defender matched among its own)
-    or heading (the full matching, outside targets as the candidate heading the same way)."""
+    """Who labels: all (the full matching), candidates (each defender matched among its own),
+    heading (the full matching, outside targets as the candidate heading the same way) or
+    window (as heading, the matching restricted to ``label_window`` metres of arc)."""
     rollout_hold: bool = False
     """Let the network's hold logit win in its own rollouts."""
     round0_previous: bool = True
@@ -133,6 +135,9 @@ class DaggerConfig:
     """Weight of the regression of the arc to the expert target's breaching point (0: none)."""
     validation: str = "states"
     """Hold out random states (``states``) or whole games (``games``) for validation."""
+    label_window: float = 2.0
+    """Under ``expert_sees="window"``: the arc (metres) along the perimeter around each
+    defender's azimuth within which the labelling expert may give it a target."""
     calibrated_sizes: tuple[tuple[int, ...], ...] = ()
     """Team sizes (as ``sizes``) also played under the calibrated preset's scenario
     (intruders on the annulus, :mod:`~perimeter_defense.sim.presets`), so that one network
@@ -190,6 +195,14 @@ class DaggerConfig:
             raise PerimeterDefenseError(
                 f"defender_rounds must be at most {MAX_DEFENDER_ROUNDS};"
                 f" got {self.defender_rounds!r}"
+            )
+        if (
+            not isinstance(self.label_window, int | float)
+            or isinstance(self.label_window, bool)
+            or not 0 < self.label_window <= 1000
+        ):
+            raise PerimeterDefenseError(
+                f"label_window must be a number of metres in (0, 1000]; got {self.label_window!r}"
             )
         for name, ceiling in (("label_temperature", 100.0), ("aim_weight", 100.0)):
             value = getattr(self, name)

@@ -48,6 +48,7 @@ class PolicyStyle:
 POLICY_STYLES: dict[str, PolicyStyle] = {
     "expert": PolicyStyle("black", "s"),
     "expert-heading": PolicyStyle("dimgray", "*"),
+    "expert-window": PolicyStyle("silver", "s"),
     "gnn": PolicyStyle("tab:blue", "o"),
     "gnn-paper": PolicyStyle("tab:cyan", "D"),
     "mlp": PolicyStyle("tab:red", "^"),

@@ -176,6 +176,50 @@ class ExpertPolicy(Policy):
         return targets
 
 
+def window_mask(game: Game, metres: float) -> np.ndarray:
+    """``(B, N, M)`` pairs whose intruder lies within ``metres`` of arc along the perimeter
+    from the defender's azimuth (``R |wrap(psi_A - psi_D)| <= metres``), alive or not."""
+    psi_d = game.defenders[..., 0]
+    psi_a = np.arctan2(game.intruders[..., 1], game.intruders[..., 0])
+    arc = game.radius * np.abs(wrap_angle(psi_a[:, None, :] - psi_d[:, :, None]))
+    return arc <= metres
+
+
+def window_assignment(game: Game, metres: float) -> np.ndarray:
+    """``(B, N)`` the expert's matching (paper eq. 5) when each defender may only take an
+    intruder within ``metres`` of its azimuth along the perimeter (:func:`window_mask`)."""
+    p = game.negative_payoffs()
+    allowed = window_mask(game, metres)
+    targets = np.full(p.shape[:2], -1, dtype=np.int64)
+    for k in range(game.batch):  # the window cuts the graph: one assignment per component
+        targets[k] = expert_assignment(p[k], allowed[k])
+    return targets
+
+
+class WindowedExpertPolicy(Policy):
+    """``expert-window``: the expert's matching with each defender restricted to intruders
+    within ``window`` metres of its azimuth along the perimeter (centralised). At the default
+    density a window of a metre or two loses almost nothing against the whole matching (see
+    the results), while every target it gives lies near the defender: labels that a defender's
+    own view can predict far better than the whole matching's.
+
+    Args:
+        window: arc along the perimeter, metres (default 2).
+    """
+
+    name = "expert-window"
+
+    def __init__(self, window: float = 2.0) -> None:
+        if not isinstance(window, int | float) or isinstance(window, bool) or not window > 0:
+            raise PerimeterDefenseError(
+                f"window must be a positive number of metres; got {window!r}"
+            )
+        self.window = float(window)
+
+    def act(self, game: Game) -> np.ndarray:
+        return window_assignment(game, self.window)
+
+
 def heading_geometry(
     game: Game, obs: Observation, targets: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:

@@ -17,7 +17,11 @@ from typing import Any
 from perimeter_defense.errors import PerimeterDefenseError
 from perimeter_defense.policies.base import Policy
 from perimeter_defense.policies.baselines import GreedyPolicy, RandomPolicy
-from perimeter_defense.policies.expert import ExpertPolicy, HeadingExpertPolicy
+from perimeter_defense.policies.expert import (
+    ExpertPolicy,
+    HeadingExpertPolicy,
+    WindowedExpertPolicy,
+)
 from perimeter_defense.policies.local_matching import ComponentMatchingPolicy, LocalMatchingPolicy
 from perimeter_defense.policies.negotiated import NEGOTIATE_SUFFIX, NegotiatedPolicy
 
@@ -85,6 +89,7 @@ class PolicySpec:
 POLICIES: dict[str, PolicySpec | PolicyFactory | str] = {
     "expert": PolicySpec(ExpertPolicy, "state", replan_every=10, perception="state"),
     "expert-heading": PolicySpec(HeadingExpertPolicy, "state", replan_every=10, perception="state"),
+    "expert-window": PolicySpec(WindowedExpertPolicy, "state", replan_every=10, perception="state"),
     "greedy": PolicySpec(GreedyPolicy, replan_every=10),
     "random": PolicySpec(RandomPolicy),
     "greedy-wide": PolicySpec(
