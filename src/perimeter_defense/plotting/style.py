@@ -48,7 +48,7 @@ class PolicyStyle:
 POLICY_STYLES: dict[str, PolicyStyle] = {
     "expert": PolicyStyle("black", "s"),
     "expert-heading": PolicyStyle("dimgray", "*"),
-    "expert-window": PolicyStyle("silver", "s"),
+    "expert-window": PolicyStyle("silver", "8"),
     "gnn": PolicyStyle("tab:blue", "o"),
     "gnn-paper": PolicyStyle("tab:cyan", "D"),
     "mlp": PolicyStyle("tab:red", "^"),
