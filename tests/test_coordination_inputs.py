@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from perimeter_defense.learn.coordination_inputs import expert_labels
+from perimeter_defense.learn.coordination_inputs import label_states
 from perimeter_defense.policies.expert import expert_assignment
 from perimeter_defense.sim.game import Game
 from perimeter_defense.sim.geometry import wrap_angle
@@ -18,8 +18,8 @@ def test_heading_labels_follow_the_full_matching_one_defender_at_a_time(n, seed)
     game = Game(sample_scenario(n, seed=seed))
     obs = game.observation()
     f = obs.candidates.shape[-1]
-    heading = expert_labels(game, obs, "heading").reshape(n)
-    full = expert_labels(game, obs, "all").reshape(n)
+    heading = label_states(game, obs, "heading").label.reshape(n)
+    full = label_states(game, obs, "all").label.reshape(n)
     targets = expert_assignment(game.negative_payoffs()[0])
     r = game.radius
     for i in range(n):
@@ -38,7 +38,7 @@ def test_heading_labels_follow_the_full_matching_one_defender_at_a_time(n, seed)
 def test_candidates_labels_are_always_a_choice_the_defender_has():
     game = Game(sample_scenario(80, seed=4))
     obs = game.observation()
-    labels = expert_labels(game, obs, "candidates").reshape(80)
+    labels = label_states(game, obs, "candidates").label.reshape(80)
     f = obs.candidates.shape[-1]
     assert ((labels >= 0) & (labels <= f)).all()
     chosen = labels[labels < f]

@@ -46,7 +46,7 @@ from perimeter_defense.learn.coordination_inputs import (
     candidate_channels,
     coord_inputs,
     edges_from_neighbours,
-    expert_labels,
+    label_states,
 )
 from perimeter_defense.learn.models import MAX_CANDIDATES, MAX_HOPS, MAX_WIDTH
 from perimeter_defense.learn.paths import default_checkpoint
@@ -65,7 +65,7 @@ __all__ = [
     "NoCommunicationPolicy",
     "coord_inputs",
     "edges_from_neighbours",
-    "expert_labels",
+    "label_states",
     "load_coord",
     "save_coord",
 ]

@@ -200,7 +200,7 @@ GAP_NONE = 60_000.0
 class StateLabels:
     """The expert's answer for every defender of a state, flat over ``T = B N`` defenders.
 
-    label ``(T,)``: a candidate slot, ``F`` for hold, ``-1`` ignored (:func:`expert_labels`);
+    label ``(T,)``: a candidate slot, ``F`` for hold, ``-1`` ignored (:func:`label_states`);
     gap ``(T, F)``: metres from each candidate's breaching point to the expert target's
     (``inf`` where none), the distances soft heading labels are drawn from; arc ``(T,)``:
     signed metres from the defender's azimuth to its target's breaching point (NaN: none).
@@ -211,15 +211,17 @@ class StateLabels:
     arc: np.ndarray
 
 
-def expert_labels(
+def label_states(
     game: Game,
     obs,
     sees: str = "all",
     incumbent: np.ndarray | None = None,
     keep_bonus: float = 0.0,
-) -> np.ndarray:
-    """``(B * N,)`` class of each defender: its expert slot, ``F`` (hold) when the expert gives
-    it no target, ``-1`` (ignored) when dead or the target is not among its candidates.
+    window: float = 2.0,
+) -> StateLabels:
+    """The expert's answer for every defender of a state: in ``label``, its expert slot,
+    ``F`` (hold) when the expert gives it no target, ``-1`` (ignored) when dead or the target
+    is not among its candidates; beside it the heading geometry (:class:`StateLabels`).
 
     ``sees`` (one of ``EXPERT_SEES``):
 
@@ -229,29 +231,16 @@ def expert_labels(
     - ``"heading"``: the full matching, and a defender whose target lies outside its candidates
       is labelled with the candidate whose breaching point is nearest the target's: the
       pursuit among its own that moves it the way the expert would, toward its part of the
-      perimeter. At large N most expert targets lie outside the ten nearest intruders.
+      perimeter. At large N most expert targets lie outside the ten nearest intruders;
+    - ``"window"``: as ``"heading"``, the matching restricted to intruders within ``window``
+      metres of each defender's azimuth
+      (:func:`~perimeter_defense.policies.expert.window_mask`): targets near the defender,
+      which its own view can predict, at almost no cost in pairs at the default density.
 
     ``incumbent`` ``(B, N)`` and ``keep_bonus`` (seconds): the expert keeps each defender's
     current target unless another matching with as many pairs is better by more than that
     (:func:`~perimeter_defense.policies.expert.expert_assignment`), so the labels of one game
     do not switch between near-equal matchings from one state to the next."""
-    return label_states(game, obs, sees, incumbent, keep_bonus).label
-
-
-def label_states(
-    game: Game,
-    obs,
-    sees: str = "all",
-    incumbent: np.ndarray | None = None,
-    keep_bonus: float = 0.0,
-    window: float = 2.0,
-) -> StateLabels:
-    """The labels of :func:`expert_labels` with the heading geometry beside them.
-
-    ``sees="window"``: the expert's matching with each defender restricted to intruders within
-    ``window`` metres of its azimuth (:func:`~perimeter_defense.policies.expert.window_mask`),
-    then heading labels as ``"heading"``: targets near the defender, which its own view can
-    predict, at almost no cost in pairs at the default density."""
     p = game.negative_payoffs()
     if sees == "candidates":
         mask = perceived(obs)
