@@ -14,9 +14,12 @@ someone, the share of intruders pursued and, of those, the share pursued by two 
         --sizes 40:10,200:5,1000:3 --seed 30000 --out runs/local-reference \\
         --markdown docs/results/local_reference.md --csv docs/results/local_reference.csv
 
-``--policies`` takes any registered policy (``NAME+negotiate`` too) and the two variants this
-script registers, ``local-matching-sensed`` and ``component-matching-sensed``: the same
-references pooling every sensed intruder instead of the candidates.
+``--policies`` takes any registered policy (``NAME+negotiate`` too) and the variants this
+script registers (not the package): ``local-matching-sensed`` and
+``component-matching-sensed``, the same references pooling every sensed intruder instead of
+the candidates; ``local-matching-or-greedy`` and ``component-matching-or-greedy``, the
+references where a defender left without a pair pursues greedy's pick (its lowest-payoff
+K-hop candidate) instead of holding.
 """
 
 from __future__ import annotations
@@ -29,8 +32,18 @@ from pathlib import Path
 
 import numpy as np
 
-from perimeter_defense.experiments.evaluation import EvaluationConfig, evaluate
+from perimeter_defense.experiments.evaluation import (
+    EvaluationConfig,
+    check_sweep_folder,
+    evaluate,
+    make_cells,
+    run_cells,
+    write_config,
+)
 from perimeter_defense.experiments.pursuit import pursuit_counts
+from perimeter_defense.experiments.results import RESULTS_LOG
+from perimeter_defense.policies.base import Policy
+from perimeter_defense.policies.baselines import GreedyPolicy
 from perimeter_defense.policies.local_matching import LocalMatchingPolicy
 from perimeter_defense.policies.registry import POLICIES, make_policy, register_policy
 from perimeter_defense.sim.game import Game
@@ -59,10 +72,32 @@ def component_matching_sensed() -> LocalMatchingPolicy:
     return LocalMatchingPolicy(scope="component", intruders="sensed")
 
 
+class OrGreedy(Policy):
+    """A reference whose defenders left without a pair pursue greedy's pick, not hold."""
+
+    def __init__(self, scope: str) -> None:
+        self.base = LocalMatchingPolicy(scope=scope)
+        self.name = f"{self.base.name}-or-greedy"
+
+    def act(self, game: Game) -> np.ndarray:
+        targets = self.base.act(game)
+        return np.where(targets >= 0, targets, GreedyPolicy().act(game))
+
+
+def local_matching_or_greedy() -> Policy:
+    return OrGreedy("khop")
+
+
+def component_matching_or_greedy() -> Policy:
+    return OrGreedy("component")
+
+
 def register_variants() -> None:
     for name, factory in (
         ("local-matching-sensed", local_matching_sensed),
         ("component-matching-sensed", component_matching_sensed),
+        ("local-matching-or-greedy", local_matching_or_greedy),
+        ("component-matching-or-greedy", component_matching_or_greedy),
     ):
         if name not in POLICIES:
             register_policy(name, factory, replan_every=10)
@@ -73,26 +108,22 @@ def parse_sizes(text: str) -> list[tuple[int, int]]:
 
 
 def play(policy: str, n: int, games: int, seed: int, out: Path, limit: float) -> tuple[dict, str]:
-    """Captures and seconds of each game (keyed by seed), and a note if the time limit cut it."""
-    folder = out / f"n{n}"
-    first = evaluate(
-        EvaluationConfig(policies=(policy,), sizes=(n,), trials=1, seed=seed),
-        out=folder / policy,
-        workers=1,
-        progress=False,
-    ).rows[0]
+    """Captures and seconds of each game (keyed by seed), and a note if the time limit cut it.
+
+    The folder is the sweep of all ``games`` from the start (its ``config.json``), so a rerun
+    resumes it; the first game is played alone first, to time it."""
+    folder = out / f"n{n}" / policy
+    config = EvaluationConfig(policies=(policy,), sizes=(n,), trials=games, seed=seed)
+    folder.mkdir(parents=True, exist_ok=True)
+    check_sweep_folder(config, folder)
+    write_config(config, folder, backend="local", workers=1, address=None)
+    first = run_cells(make_cells(config)[:1], folder / RESULTS_LOG, workers=1, progress=False)
+    rows = first[0]
     note = ""
-    rows = [first]
-    if games > 1:
-        if first["wall_clock"] > limit:
-            note = f"1 game only: it took {first['wall_clock']:.0f} s (limit {limit:.0f} s)"
-        else:
-            rows = evaluate(
-                EvaluationConfig(policies=(policy,), sizes=(n,), trials=games, seed=seed),
-                out=folder / policy,
-                workers=1,
-                progress=False,
-            ).rows
+    if games > 1 and rows[0]["wall_clock"] > limit:
+        note = f"1 game only: it took {rows[0]['wall_clock']:.0f} s (limit {limit:.0f} s)"
+    elif games > 1:
+        rows = evaluate(config, out=folder, workers=1, progress=False).rows
     played = {int(r["seed"]): (int(r["captures"]), float(r["wall_clock"])) for r in rows}
     print(f"{policy} N={n}: {len(played)} games, {note or 'done'}", flush=True)
     return played, note
