@@ -13,7 +13,7 @@ from perimeter_defense.errors import PerimeterDefenseError
 from perimeter_defense.sim.game import GameConfig
 from perimeter_defense.sim.perception import MAX_FEATURES, PerceptionConfig
 from perimeter_defense.sim.rules import Rules
-from perimeter_defense.sim.scenarios import SCENARIOS, ScenarioConfig
+from perimeter_defense.sim.scenarios import MAX_RADIUS, SCENARIOS, ScenarioConfig
 
 #: Most discrete headings of an intruder (one every 0.1 degree): each step lays them all out.
 MAX_INTRUDER_ACTIONS = 3600
@@ -152,10 +152,18 @@ def parse_options(
         raise PerimeterDefenseError(
             f"unknown scenario {scenario_config.name!r}; choose one of {', '.join(SCENARIOS)}"
         )
+    for label, value, kind in (
+        ("game_config", game_config, GameConfig),
+        ("perception_config", perception_config, PerceptionConfig),
+    ):
+        if value is not None and not isinstance(value, kind):
+            raise PerimeterDefenseError(f"{label} must be a {kind.__name__}; got {value!r}")
     game = _replace("game", game_config or base.game, game_fields)
     perception = _replace("perception", perception_config or base.perception, perception_fields)
-    if radius is not None and not (is_number(radius) and math.isfinite(radius) and radius > 0):
-        raise PerimeterDefenseError(f"radius must be a positive finite number; got {radius!r}")
+    if radius is not None and not (is_number(radius) and 0 < radius <= MAX_RADIUS):
+        raise PerimeterDefenseError(
+            f"radius must be a positive number of at most {MAX_RADIUS:g} m; got {radius!r}"
+        )
     if action_type not in ACTION_TYPES:
         raise PerimeterDefenseError(
             f"unknown action_type {action_type!r}; choose one of {', '.join(ACTION_TYPES)}"

@@ -140,7 +140,8 @@ def check_state_tensors(
         raise PerimeterDefenseError(f"{where} must map names to tensors")
     if network is not None:
         with torch.device("meta"):
-            expected = {k: list(v.shape) for k, v in network().state_dict().items()}
+            built = network().state_dict()
+        expected = {k: list(v.shape) for k, v in built.items()}
         missing = [k for k in expected if k not in state]
         extra = [k for k in state if k not in expected]
         if missing or extra:
@@ -153,6 +154,13 @@ def check_state_tensors(
                 raise PerimeterDefenseError(
                     f"{where} weight {key!r} has shape {list(state[key].shape)[:8]}; its"
                     f" configuration gives {shape}"
+                )
+            # a copy into the network casts: complex loses its imaginary part, float64 beyond
+            # float32's range becomes inf, int64 rounds; the weights loaded must be the file's
+            if state[key].dtype != built[key].dtype:
+                raise PerimeterDefenseError(
+                    f"{where} weight {key!r} is {state[key].dtype}; its network holds"
+                    f" {built[key].dtype}"
                 )
     bad = [k for k, v in state.items() if v.is_floating_point() and not torch.isfinite(v).all()]
     if bad:

@@ -48,6 +48,10 @@ class PerceptionConfig:
             raise PerimeterDefenseError(
                 f"sensing_range must be positive; got {self.sensing_range!r}"
             )
+        for name in ("n_intruder_features", "n_defender_features", "hops"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+                raise PerimeterDefenseError(f"{name} must be an integer; got {value!r}")
         if self.n_intruder_features < 1 or self.n_defender_features < 0:
             raise PerimeterDefenseError(
                 f"feature counts must be >= 1 and >= 0; got {self.n_intruder_features}, "

@@ -18,7 +18,7 @@ import numpy as np
 
 from perimeter_defense.errors import PerimeterDefenseError, check_finite, check_positive
 from perimeter_defense.io import DuplicateKeyError, atomic_write_text, read_input_text, unique_keys
-from perimeter_defense.sim.bounds import check_batch_size
+from perimeter_defense.sim.bounds import MAX_AGENTS, check_batch_size
 
 #: Largest dome radius (m): beyond it a game's horizon, 20 R / v_A, is beyond any step budget.
 MAX_RADIUS = 1e4
@@ -51,6 +51,11 @@ class ScenarioConfig:
     """Highest defender elevation at the start (radians)."""
 
     def __post_init__(self) -> None:
+        size = self.default_team_size
+        if isinstance(size, bool) or not isinstance(size, int) or not 1 <= size <= MAX_AGENTS:
+            raise PerimeterDefenseError(
+                f"default_team_size must be an integer in [1, {MAX_AGENTS:,}]; got {size!r}"
+            )
         if not 0.0 <= self.elevation_min <= self.elevation_max <= math.pi / 2:
             raise PerimeterDefenseError(
                 "defender elevations need 0 <= elevation_min <= elevation_max <= pi/2; got "
@@ -60,6 +65,16 @@ class ScenarioConfig:
             raise PerimeterDefenseError(
                 "the annulus needs 1 <= annulus_inner < annulus_outer; got "
                 f"{self.annulus_inner:.6g}, {self.annulus_outer:.6g}"
+            )
+        # every intruder lies within MAX_INTRUDER_DISTANCE R: the square's corners too
+        if not (
+            self.arena_half_width * math.sqrt(2) <= MAX_INTRUDER_DISTANCE
+            and self.annulus_outer <= MAX_INTRUDER_DISTANCE
+        ):
+            raise PerimeterDefenseError(
+                f"arena_half_width must be at most {MAX_INTRUDER_DISTANCE / math.sqrt(2):.6g}"
+                f" and annulus_outer at most {MAX_INTRUDER_DISTANCE:g} (R); got"
+                f" {self.arena_half_width:.6g}, {self.annulus_outer:.6g}"
             )
         if not self.arena_half_width > 1.0:
             raise PerimeterDefenseError(
