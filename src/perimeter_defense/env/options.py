@@ -152,12 +152,12 @@ def parse_options(
         raise PerimeterDefenseError(
             f"unknown scenario {scenario_config.name!r}; choose one of {', '.join(SCENARIOS)}"
         )
-    for label, value, kind in (
+    for name, given, kind in (
         ("game_config", game_config, GameConfig),
         ("perception_config", perception_config, PerceptionConfig),
     ):
-        if value is not None and not isinstance(value, kind):
-            raise PerimeterDefenseError(f"{label} must be a {kind.__name__}; got {value!r}")
+        if given is not None and not isinstance(given, kind):
+            raise PerimeterDefenseError(f"{name} must be a {kind.__name__}; got {given!r}")
     game = _replace("game", game_config or base.game, game_fields)
     perception = _replace("perception", perception_config or base.perception, perception_fields)
     if radius is not None and not (is_number(radius) and 0 < radius <= MAX_RADIUS):
