@@ -267,3 +267,18 @@ def test_overwrite_replaces_another_sweep_and_its_log(tmp_path):
     assert len((tmp_path / results.RESULTS_LOG).read_text().splitlines()) == 1
     config = json.loads((tmp_path / "config.json").read_text())
     assert config["evaluation"]["trials"] == 1
+
+
+def test_a_sweep_refused_by_the_lock_prints_no_estimate_first(tmp_path, capsys):
+    """The folder another sweep writes into is named before the projected cost is."""
+    from perimeter_defense.cli import main
+    from perimeter_defense.io import exclusive_lock
+
+    with exclusive_lock(tmp_path / ev.EVALUATE_LOCK, "test"):
+        code = main(
+            ["evaluate", "--policies", "expert", "--sizes", "1000", "--trials", "50"]
+            + ["--out", str(tmp_path)]
+        )
+    err = capsys.readouterr().err
+    assert code == 2 and "in use by another running command" in err
+    assert "at most" not in err and len(err.strip().splitlines()) == 1

@@ -427,7 +427,8 @@ def announce(what: str, estimate: Any) -> None:
 def check_sweep(args: argparse.Namespace, config: Any) -> None:
     """Bounds, the output folder and the estimate of a sweep (``evaluate``, its
     ``EvaluationConfig``): games in all, projected cost."""
-    from perimeter_defense.experiments.evaluation import check_sweep_folder
+    from perimeter_defense.experiments.evaluation import EVALUATE_LOCK, check_sweep_folder
+    from perimeter_defense.io import exclusive_lock
     from perimeter_defense.experiments.results import RESULTS_LOG, ResultsLog
     from perimeter_defense.policies.registry import policy_spec
     from perimeter_defense.sim.bounds import (
@@ -462,4 +463,9 @@ def check_sweep(args: argparse.Namespace, config: Any) -> None:
         ResultsLog(log, repair=False)  # a damaged log is refused before any estimate
     if not args.overwrite:  # so is another sweep's folder (evaluate removes it under its lock)
         check_sweep_folder(config, args.out)
+    if getattr(args, "out", None) and (Path(args.out) / EVALUATE_LOCK).exists():
+        # a folder another sweep is writing into is refused before the estimate, not after;
+        # the sweep takes the lock for itself when it starts
+        with exclusive_lock(Path(args.out) / EVALUATE_LOCK, str(args.out)):
+            pass
     announce(f"{len(policies) * len(sizes) * trials:,} games", total)

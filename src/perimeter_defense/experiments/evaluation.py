@@ -60,6 +60,9 @@ PAPER_SIZES = (2, 4, 6, 8, 10, 20, 40, 60, 80, 100)
 #: Policies of the paper's sweep.
 PAPER_POLICIES = ("expert", "gnn", "gnn-paper", "greedy", "random", "mlp", "mlp-paper")
 
+#: The lock of an output folder while a sweep writes into it.
+EVALUATE_LOCK = ".evaluate.lock"
+
 
 @dataclass(frozen=True)
 class Cell:
@@ -429,7 +432,7 @@ def evaluate(
     with contextlib.ExitStack() as stack:
         if out_path is not None:
             # two sweeps into one folder would play every game twice and log it twice
-            stack.enter_context(exclusive_lock(out_path / ".evaluate.lock", str(out_path)))
+            stack.enter_context(exclusive_lock(out_path / EVALUATE_LOCK, str(out_path)))
             check_sweep_folder(configs, out_path, overwrite)
             remove_stale_temporaries(out_path, (CONFIG_JSON, RESULTS_CSV, RESULTS_JSON))
             write_config(configs, out_path, backend=backend, workers=workers, address=address)
