@@ -428,8 +428,8 @@ def check_sweep(args: argparse.Namespace, config: Any) -> None:
     """Bounds, the output folder and the estimate of a sweep (``evaluate``, its
     ``EvaluationConfig``): games in all, projected cost."""
     from perimeter_defense.experiments.evaluation import EVALUATE_LOCK, check_sweep_folder
-    from perimeter_defense.io import exclusive_lock
     from perimeter_defense.experiments.results import RESULTS_LOG, ResultsLog
+    from perimeter_defense.io import exclusive_lock
     from perimeter_defense.policies.registry import policy_spec
     from perimeter_defense.sim.bounds import (
         MAX_AGENTS,
