@@ -50,6 +50,7 @@ def figure(rows: list[dict], path: Path) -> None:
 
 def main() -> None:
     from perimeter_defense.experiments.pursuit import candidate_sharing, duplicate_pursuit
+    from perimeter_defense.io import read_json
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--policies", nargs="+", type=parse_policy, required=True)
@@ -63,7 +64,7 @@ def main() -> None:
     args = parser.parse_args()
     rows, sharing = [], []
     if args.keep and args.json is not None and args.json.exists():
-        rows = json.loads(args.json.read_text())["rows"]
+        rows = read_json(args.json, "kept rows")["rows"]  # a key given twice is refused
     done = {(r["label"], r["team_size"]) for r in rows}
     for item in args.sizes.split(","):
         n, games = (int(v) for v in item.split(":"))

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from perimeter_defense.io import atomic_write_text
+from perimeter_defense.io import atomic_write_text, unique_keys
 from perimeter_defense.policies.registry import make_policy
 from perimeter_defense.policies.rollout import play
 from perimeter_defense.sim.rules import Rules
@@ -120,7 +120,7 @@ def main() -> None:
     args = parser.parse_args()
     settings = dict(SETTINGS)
     if args.extra:
-        settings.update(json.loads(args.extra))
+        settings.update(json.loads(args.extra, object_pairs_hook=unique_keys))
     if args.only:
         settings = {k: settings[k] for k in args.only}
     results = study(settings, args.games, args.seed)
