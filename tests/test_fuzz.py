@@ -625,6 +625,7 @@ def _replay(tmp_path, arrays) -> tuple[int, str]:
         ({"dt": np.array(np.nan)}, "'dt' must be one positive finite number"),
         ({"dt": np.array("0.01")}, "'dt' must hold numbers"),
         ({"radius": np.array([1.0, 2.0])}, "'radius' must be one positive"),
+        ({"radius": np.array(1e300)}, "'radius' must be at most"),
         ({"defender_alive": np.array([1.0])}, "'defender_alive' must hold booleans"),
         ({"event_kind": np.array([7])}, "'event_kind'"),
     ],

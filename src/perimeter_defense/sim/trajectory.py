@@ -48,6 +48,7 @@ from perimeter_defense.io import DuplicateKeyError, atomic_path, read_npz, short
 from perimeter_defense.sim.bounds import MAX_AGENTS
 from perimeter_defense.sim.game import CAPTURED, INTRUDED, Game, GameResult, Snapshot
 from perimeter_defense.sim.geometry import dome_to_cartesian
+from perimeter_defense.sim.scenarios import MAX_RADIUS
 
 #: Arrays of a trajectory file, each with a leading games axis.
 _PER_GAME = (
@@ -278,6 +279,10 @@ def _check_arrays(arrays: dict[str, np.ndarray], where: str) -> dict[str, np.nda
             raise PerimeterDefenseError(
                 f"{where}: {key!r} must be one positive finite number; got {_shown(value)}"
             )
+    if arrays["radius"] > MAX_RADIUS:  # the bound of a scenario file's radius
+        raise PerimeterDefenseError(
+            f"{where}: 'radius' must be at most {MAX_RADIUS:g} m; got {_shown(arrays['radius'])}"
+        )
     time = arrays["time"]
     if time.ndim != 2 or min(time.shape) < 1:
         raise PerimeterDefenseError(
