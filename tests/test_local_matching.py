@@ -255,6 +255,10 @@ def test_evaluate_plays_it_from_the_command_line(tmp_path, capsys):
 
 
 def test_the_study_script_writes_its_table(monkeypatch, tmp_path):
+    from perimeter_defense.policies import registry
+
+    # the script registers its own variants: they must not outlive this test
+    monkeypatch.setattr(registry, "POLICIES", dict(registry.POLICIES))
     md, table = tmp_path / "local.md", tmp_path / "local.csv"
     argv = ["--sizes", "4:2", "--seed", "30000", "--out", str(tmp_path / "runs")]
     argv += ["--markdown", str(md), "--csv", str(table)]
