@@ -26,8 +26,6 @@ from perimeter_defense.learn.coordination_inputs import GAP_NONE, edges_from_nei
 
 #: Largest arc the aim head is asked to regress (metres; farther reads as this far).
 AIM_CLIP = 50.0
-#: Ways to hold out validation states.
-SPLITS = ("states", "games")
 #: Games a team size needs before one is held out for validation (``split="games"``).
 MIN_GAMES_TO_HOLD_OUT = 5
 

@@ -32,7 +32,7 @@ MAX_EPOCHS = 10_000
 MAX_RECORD_EVERY = 1_000_000
 #: Most rounds of defender messages (each one hop).
 MAX_DEFENDER_ROUNDS = 16
-#: Ways to hold out validation states (``coordination_training.SPLITS``).
+#: Ways to hold out validation states (``coordination_training.split``'s ``by``).
 VALIDATION_SPLITS = ("states", "games")
 #: Fields added after release 0.3.0, with the value that means "as 0.3.0 did": a recipe
 #: records them only when set otherwise, so earlier recipes keep their checksums.

@@ -66,8 +66,7 @@ def wide_view(game: Game, obs: Observation) -> np.ndarray:
     dist = np.hypot(x, y) - game.radius
     # the defender reaches the perimeter point first iff R arccos(cos(phi) cos(theta)) / v_D <
     # dist / v_A, i.e. cos(phi) cos(theta) > cos(v_D dist / (v_A R)) while that angle is < pi
-    reach = np.minimum(dist * game.config.defender_speed / game.config.intruder_speed, np.inf)
-    angle = reach / game.radius
+    angle = dist * game.config.defender_speed / game.config.intruder_speed / game.radius
     threshold = np.where(angle < np.pi, np.cos(np.minimum(angle, np.pi)), -np.inf)
     _histogram(
         np.ascontiguousarray(game.defenders, dtype=np.float64),
