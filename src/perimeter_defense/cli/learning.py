@@ -292,6 +292,7 @@ def add_dagger(sub: argparse._SubParsersAction) -> None:
         DaggerConfig,
         format_sizes,
     )
+    from perimeter_defense.sim.perception import CANDIDATE_ORDERS
 
     d = DaggerConfig()
     p = sub.add_parser(
@@ -444,6 +445,13 @@ def add_dagger(sub: argparse._SubParsersAction) -> None:
         choices=VALIDATION_SPLITS,
         help=f"hold out random states or whole games for validation (default: {d.validation})",
     )
+    net.add_argument(
+        "--candidates",
+        default=d.candidates,
+        choices=CANDIDATE_ORDERS,
+        help="how each defender picks its candidates among what it senses: its nearest"
+        f" (distance, the paper's) or its nearest in azimuth (default: {d.candidates})",
+    )
     p.add_argument("--seed", type=seed_int, default=d.seed, help="seed (default: 0)")
     p.add_argument(
         "--expert-sees",
@@ -559,6 +567,7 @@ def dagger_config(args: argparse.Namespace):
         validation=args.validation,
         calibrated_sizes=args.calibrated_sizes,
         label_window=args.label_window,
+        candidates=args.candidates,
     )
 
 

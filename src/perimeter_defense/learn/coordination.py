@@ -53,7 +53,7 @@ from perimeter_defense.learn.paths import default_checkpoint
 from perimeter_defense.learn.wide_view import WIDE_CHANNELS
 from perimeter_defense.policies.base import Policy
 from perimeter_defense.sim.game import Game
-from perimeter_defense.sim.perception import Observation
+from perimeter_defense.sim.perception import CANDIDATE_ORDERS, Observation
 
 CHECKPOINT_FORMAT = "perimeter-defense/coordination-v1"
 __all__ = [
@@ -93,6 +93,9 @@ class CoordConfig:
     (each one hop; 0: messages only between matched candidate slots, release 0.3.0's)."""
     aim_head: bool = False
     """A regression head for the arc to the expert target's breaching point (training only)."""
+    candidates: str = "distance"
+    """How each defender picks its candidates among the intruders it senses: the nearest
+    (paper section 3.2, release 0.3.0's) or the nearest in azimuth (``CANDIDATE_ORDERS``)."""
 
     def __post_init__(self) -> None:
         for name, value, top in (
@@ -109,6 +112,10 @@ class CoordConfig:
                 )
         if not 0 < self.sigma < 10:
             raise PerimeterDefenseError(f"sigma must lie in (0, 10); got {self.sigma!r}")
+        if self.candidates not in CANDIDATE_ORDERS:
+            raise PerimeterDefenseError(
+                f"candidates must be one of {', '.join(CANDIDATE_ORDERS)}; got {self.candidates!r}"
+            )
         if self.lengths not in LENGTHS:
             raise PerimeterDefenseError(
                 f"lengths must be one of {', '.join(LENGTHS)}; got {self.lengths!r}"
@@ -493,7 +500,13 @@ class CoordinationPolicy(Policy):
     def logits(self, game: Game) -> tuple[np.ndarray, Observation, CoordInputs]:
         cfg = self.model.config
         inputs, obs = coord_inputs(
-            game, self.previous, cfg.n_candidates, cfg.lengths, cfg.breaching_feature, cfg.wide
+            game,
+            self.previous,
+            cfg.n_candidates,
+            cfg.lengths,
+            cfg.breaching_feature,
+            cfg.wide,
+            cfg.candidates,
         )
         out = self.model.decide(**inputs.torch())
         return out.numpy(), obs, inputs
@@ -502,7 +515,13 @@ class CoordinationPolicy(Policy):
         """A call of the network alone on this game's inputs (for timing)."""
         cfg = self.model.config
         inputs, _ = coord_inputs(
-            game, self.previous, cfg.n_candidates, cfg.lengths, cfg.breaching_feature, cfg.wide
+            game,
+            self.previous,
+            cfg.n_candidates,
+            cfg.lengths,
+            cfg.breaching_feature,
+            cfg.wide,
+            cfg.candidates,
         )
         tensors = inputs.torch()
 

@@ -26,7 +26,7 @@ from perimeter_defense.learn.wide_view import WIDE_CHANNELS, wide_view
 from perimeter_defense.policies.expert import expert_assignment, heading_geometry, window_mask
 from perimeter_defense.sim.game import Game
 from perimeter_defense.sim.geometry import dome_to_cartesian, wrap_angle
-from perimeter_defense.sim.perception import Observation, perceived
+from perimeter_defense.sim.perception import Observation, perceived, with_candidates
 from perimeter_defense.sim.solver import solve_pairs
 
 if TYPE_CHECKING:
@@ -107,20 +107,32 @@ def coord_inputs(
     lengths: str = "metres",
     breaching: bool = True,
     wide: bool = False,
+    candidates: str = "distance",
 ) -> tuple[CoordInputs, Observation]:
     """Inputs of every defender of ``game`` (``previous``: ``(B, N)`` last targets or None).
 
     ``n_candidates``: the ``N_A^f`` the network was trained with, when the game perceives
     another number. ``lengths``: one of ``LENGTHS``. ``breaching``: add the breaching-point
     channel (:data:`BREACHING_CHANNELS` in all). ``wide``: add the wide view of everything
-    each defender senses (:func:`~perimeter_defense.learn.wide_view.wide_view`). Returns the
+    each defender senses (:func:`~perimeter_defense.learn.wide_view.wide_view`). ``candidates``:
+    how each defender picks its candidates, one of
+    :data:`~perimeter_defense.sim.perception.CANDIDATE_ORDERS`. Returns the
     inputs and the observation (for the candidates' indices)."""
     if lengths not in LENGTHS:
         raise PerimeterDefenseError(f"lengths must be one of {', '.join(LENGTHS)}; got {lengths!r}")
     perception = game.perception_config
     if n_candidates is not None:
         perception = replace(perception, n_intruder_features=n_candidates)
-    obs = perceive_as(game, perception)
+    obs = with_candidates(
+        perceive_as(game, perception),
+        candidates,
+        game.defenders,
+        game.intruders,
+        game.radius,
+        game.defender_alive,
+        game.intruder_alive,
+        perception,
+    )
     r = game.radius
     b, n, f = obs.candidates.shape
     # each defender solves its own candidate pairs on board: payoff p* and breaching azimuth

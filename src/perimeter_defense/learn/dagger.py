@@ -118,6 +118,7 @@ def collect(
     breaching: bool = True,
     wide: bool = False,
     window: float = 2.0,
+    candidates: str = "distance",
 ) -> dict[str, np.ndarray]:
     """States of ``games`` N-vs-N games played by ``policy`` under ``rules``, one kept every
     ``record_every`` steps, each labelled by the expert (``rules``: default ``Rules()``).
@@ -149,6 +150,7 @@ def collect(
                 lengths=lengths,
                 breaching=breaching,
                 wide=wide,
+                candidates=candidates,
             )
             labels = label_states(game, obs, label_sees, prev, keep_bonus, window)
             label = labels.label.reshape(games, n)
@@ -535,5 +537,6 @@ def _collect_round(
             breaching=config.breaching_feature,
             wide=config.wide_view,
             window=config.label_window,
+            candidates=config.candidates,
         )
     return new

@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING, Any
 
 from perimeter_defense.errors import PerimeterDefenseError
 from perimeter_defense.learn.coordination_inputs import EXPERT_SEES, LENGTHS
+from perimeter_defense.sim.perception import CANDIDATE_ORDERS
 from perimeter_defense.sim.rules import Rules
 
 if TYPE_CHECKING:
@@ -44,6 +45,7 @@ LATER_FIELDS = {
     "validation": "states",
     "calibrated_sizes": (),
     "label_window": 2.0,
+    "candidates": "distance",
 }
 #: Seeds of the calibrated games lie this far from the recipe's own.
 CALIBRATED_SEED_OFFSET = 500_000
@@ -142,6 +144,10 @@ class DaggerConfig:
     """Team sizes (as ``sizes``) also played under the calibrated preset's scenario
     (intruders on the annulus, :mod:`~perimeter_defense.sim.presets`), so that one network
     learns both presets' games."""
+    candidates: str = "distance"
+    """How each defender picks its candidates among what it senses: its nearest (paper
+    section 3.2) or its nearest in azimuth (:data:`~perimeter_defense.sim.perception.
+    CANDIDATE_ORDERS`)."""
 
     def __post_init__(self) -> None:
         for name in ("rounds", "seed"):
@@ -223,6 +229,10 @@ class DaggerConfig:
             raise PerimeterDefenseError(
                 f"lengths must be one of {', '.join(LENGTHS)}; got {self.lengths!r}"
             )
+        if self.candidates not in CANDIDATE_ORDERS:
+            raise PerimeterDefenseError(
+                f"candidates must be one of {', '.join(CANDIDATE_ORDERS)}; got {self.candidates!r}"
+            )
 
     def game_seed(self, r: int, n: int | str) -> int:
         """Seed of the first game of group ``n`` (a team size, or ``"cN"``) in round ``r``
@@ -278,6 +288,7 @@ class DaggerConfig:
             wide=self.wide_view,
             defender_rounds=self.defender_rounds,
             aim_head=self.aim_weight > 0,
+            candidates=self.candidates,
         )
 
     def to_json(self) -> dict[str, Any]:

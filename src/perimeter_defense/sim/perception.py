@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy import sparse
@@ -271,6 +271,35 @@ def communication_graph(
     return neighbours, mask, adjacency, shift
 
 
+def candidate_slots(
+    defenders: np.ndarray,
+    intruders: np.ndarray,
+    radius: float,
+    chosen: np.ndarray,
+    valid: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Candidate slots of the chosen intruders, clockwise (decreasing relative azimuth),
+    empty slots last: indices (``-1`` empty), mask and ``[wrap(psi_A - psi_D), phi_D, r / R]``.
+
+    Shapes: ``chosen`` and ``valid`` ``(B, N, k)`` -> ``(B, N, k)``, ``(B, N, k)``,
+    ``(B, N, k, 3)``.
+    """
+    bi = np.arange(defenders.shape[0])[:, None, None]
+    psi_a = np.arctan2(intruders[..., 1], intruders[..., 0])  # (B, M)
+    rel = wrap_angle(psi_a[bi, chosen] - defenders[..., 0:1])
+    order = np.argsort(np.where(valid, -rel, np.inf), axis=-1, kind="stable")
+    chosen = np.take_along_axis(chosen, order, -1)
+    valid = np.take_along_axis(valid, order, -1)
+    rel = np.take_along_axis(rel, order, -1)
+    r_slot = np.hypot(intruders[..., 0], intruders[..., 1])[bi, chosen] / radius
+    slot = np.stack([rel, np.broadcast_to(defenders[..., 1:2], rel.shape), r_slot], axis=-1)
+    return (
+        np.where(valid, chosen, -1),
+        valid.copy(),
+        np.where(valid[..., None], slot, 0.0),
+    )
+
+
 def observe(
     defenders: np.ndarray,
     intruders: np.ndarray,
@@ -324,21 +353,9 @@ def observe(
                 config.sensing_range,
                 k,
             )
-        bi = np.arange(b)[:, None, None]
-        psi_a = np.arctan2(intruders[..., 1], intruders[..., 0])  # (B, M)
-        rel = wrap_angle(psi_a[bi, nearest] - defenders[..., 0:1])
-        # clockwise = decreasing relative azimuth; empty slots go last
-        key = np.where(valid, -rel, np.inf)
-        order = np.argsort(key, axis=-1, kind="stable")
-        nearest = np.take_along_axis(nearest, order, -1)
-        valid = np.take_along_axis(valid, order, -1)
-        rel = np.take_along_axis(rel, order, -1)
-        r = np.hypot(intruders[..., 0], intruders[..., 1])
-        r_slot = r[bi, nearest] / radius
-        candidates[..., :k] = np.where(valid, nearest, -1)
-        mask[..., :k] = valid
-        slot = np.stack([rel, np.broadcast_to(defenders[..., 1:2], rel.shape), r_slot], axis=-1)
-        features[..., :k, :] = np.where(valid[..., None], slot, 0.0)
+        candidates[..., :k], mask[..., :k], features[..., :k, :] = candidate_slots(
+            defenders, intruders, radius, nearest, valid
+        )
     if method == "dense":
         neighbours, n_mask, adjacency, shift = communication_graph(
             defenders, radius, defender_alive, config
@@ -359,6 +376,81 @@ def observe(
     scale = max(config.communication_range, 1e-12)
     d_features = np.where(n_mask[..., None], rel_xyz / scale, 0.0)
     return Observation(candidates, mask, features, neighbours, n_mask, d_features, store)
+
+
+#: How a defender picks its ``N_A^f`` candidates among the intruders it senses: the nearest
+#: (paper section 3.2), or those nearest its own azimuth. At the default density the
+#: expert's target of a defender is among its ten nearest sensed intruders 7 % of the time
+#: at N = 1000 and among the ten nearest in azimuth 66 % (seed 30000, the game's start): a
+#: defender high on the dome reaches far intruders in time, so distance ranks them late.
+CANDIDATE_ORDERS = ("distance", "azimuth")
+
+
+def nearest_in_azimuth_reference(
+    defenders: np.ndarray,
+    intruders: np.ndarray,
+    radius: float,
+    defender_alive: np.ndarray,
+    intruder_alive: np.ndarray,
+    config: PerceptionConfig,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The ``N_A^f`` sensed intruders nearest each defender's azimuth, by the obvious dense
+    sort (ties: lower index); the reference of :func:`~.spatial.nearest_in_azimuth`.
+
+    Shapes: ``(B, N, 2)``, ``(B, M, 2)`` -> two ``(B, N, min(N_A^f, M))`` arrays.
+    """
+    sensed, _ = sensed_intruders(
+        defenders, intruders, radius, defender_alive, intruder_alive, config
+    )
+    psi_a = np.arctan2(intruders[..., 1], intruders[..., 0])
+    gap = np.abs(wrap_angle(psi_a[:, None, :] - defenders[..., 0:1]))
+    key = np.where(sensed, gap, np.inf)
+    k = min(config.n_intruder_features, intruders.shape[1])
+    chosen = np.argsort(key, axis=-1, kind="stable")[..., :k]
+    valid = np.take_along_axis(key, chosen, axis=-1) < np.inf
+    return np.where(valid, chosen, 0), valid
+
+
+def with_candidates(
+    observation: Observation,
+    order: str,
+    defenders: np.ndarray,
+    intruders: np.ndarray,
+    radius: float,
+    defender_alive: np.ndarray,
+    intruder_alive: np.ndarray,
+    config: PerceptionConfig,
+) -> Observation:
+    """``observation`` with its candidates picked by ``order`` (one of
+    :data:`CANDIDATE_ORDERS`); the graph and the sensing are unchanged."""
+    if order not in CANDIDATE_ORDERS:
+        raise PerimeterDefenseError(
+            f"candidate order must be one of {', '.join(CANDIDATE_ORDERS)}; got {order!r}"
+        )
+    if order == "distance":
+        return observation
+    b, n, f = observation.candidates.shape
+    k = min(f, intruders.shape[1])
+    candidates = np.full((b, n, f), -1, dtype=np.int64)
+    mask = np.zeros((b, n, f), dtype=bool)
+    features = np.zeros((b, n, f, 3))
+    if k > 0 and n > 0:
+        chosen, valid = spatial.nearest_in_azimuth(
+            defenders,
+            intruders,
+            radius,
+            defender_alive,
+            intruder_alive,
+            config.field_of_view,
+            config.sensing_range,
+            k,
+        )
+        candidates[..., :k], mask[..., :k], features[..., :k, :] = candidate_slots(
+            defenders, intruders, radius, chosen, valid
+        )
+    return replace(
+        observation, candidates=candidates, candidate_mask=mask, intruder_features=features
+    )
 
 
 def perceived(observation: Observation) -> np.ndarray:

@@ -452,3 +452,105 @@ def threat_argmin(
             value,
         )
     return index, value
+
+
+def nearest_in_azimuth(
+    defenders: np.ndarray,
+    intruders: np.ndarray,
+    radius: float,
+    defender_alive: np.ndarray,
+    intruder_alive: np.ndarray,
+    field_of_view: float,
+    sensing_range: float,
+    k: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The ``k`` sensed intruders of each defender nearest its azimuth, nearest first (ties:
+    lower index), with their validity mask; invalid slots hold ``0``.
+
+    Equal to ``argsort(where(sensed, |wrap(psi_A - psi_D)|, inf), stable)[..., :k]`` of the
+    dense reference (:func:`~perimeter_defense.sim.perception.nearest_in_azimuth_reference`):
+    the intruders of a game sorted by azimuth once, each defender walks outward from its own
+    azimuth on both sides, so it visits its ``k`` answers and the unsensed ones between.
+
+    Shapes:
+        defenders ``(B, N, 2)``, intruders ``(B, M, 2)`` -> two ``(B, N, k)`` arrays.
+    """
+    b, n = defenders.shape[:2]
+    nearest = np.zeros((b, n, k), dtype=np.int64)
+    valid = np.zeros((b, n, k), dtype=bool)
+    half_fov = field_of_view / 2
+    for g in range(b):
+        di = np.flatnonzero(defender_alive[g])
+        ai = np.flatnonzero(intruder_alive[g])
+        if di.size == 0 or ai.size == 0 or k == 0:
+            continue
+        psi_a = np.arctan2(intruders[g, ai, 1], intruders[g, ai, 0])
+        by_azimuth = np.argsort(psi_a, kind="stable")
+        normal, ground, _ = _ground_frame(defenders[g, di], radius)
+        index = np.full((di.size, k), -1, dtype=np.int64)
+        _azimuth_walk(
+            np.ascontiguousarray(defenders[g, di, 0]),
+            normal,
+            ground,
+            np.ascontiguousarray(intruders[g, ai[by_azimuth]]),
+            np.ascontiguousarray(psi_a[by_azimuth]),
+            ai[by_azimuth],
+            k,
+            float(np.cos(half_fov)),
+            bool(half_fov >= np.pi),
+            float(sensing_range),
+            index,
+        )
+        nearest[g, di] = np.maximum(index, 0)
+        valid[g, di] = index >= 0
+    return nearest, valid
+
+
+@numba.njit(cache=True)
+def _wrapped_gap(a, b):
+    # |wrap_angle(a - b)| with wrap_angle's own formula (geometry.py), so ties agree exactly
+    return abs(np.pi - np.mod(np.pi - (a - b), 2 * np.pi))
+
+
+@numba.njit(cache=True)
+def _azimuth_walk(
+    psi_d, normal, ground, points, psi_sorted, ai, k, cos_half, full_view, srange, index
+):
+    m = psi_sorted.shape[0]
+    gap = np.empty(m)
+    who = np.empty(m, dtype=np.int64)
+    for i in range(psi_d.shape[0]):
+        hi = np.searchsorted(psi_sorted, psi_d[i])
+        lo = hi - 1
+        taken = 0
+        last = np.inf
+        for _ in range(m):
+            # the nearer head of the two walks (equal gaps: the lower intruder index)
+            tl, th = lo % m, hi % m
+            gl, gh = _wrapped_gap(psi_sorted[tl], psi_d[i]), _wrapped_gap(psi_sorted[th], psi_d[i])
+            if gl < gh or (gl == gh and ai[tl] < ai[th]):
+                t, g = tl, gl
+                lo -= 1
+            else:
+                t, g = th, gh
+                hi += 1
+            if taken >= k and g > last:
+                break  # past the k-th gap: only ties with it could still enter
+            o0 = points[t, 0] - ground[i, 0]
+            o1 = points[t, 1] - ground[i, 1]
+            along = o0 * normal[i, 0] + o1 * normal[i, 1]
+            gd = np.hypot(o0, o1)
+            if not full_view and not (along >= gd * cos_half - 1e-12 * (1 + gd)):
+                continue
+            if not gd <= srange:
+                continue
+            gap[taken] = g
+            who[taken] = ai[t]
+            taken += 1
+            last = g
+        # the reference's order on what was kept: by gap, ties by index
+        keep = who[:taken]
+        order = np.argsort(keep, kind="mergesort")
+        order = order[np.argsort(gap[:taken][order], kind="mergesort")]
+        for s in range(min(k, taken)):
+            index[i, s] = keep[order[s]]
