@@ -4,7 +4,10 @@ Both choose among the intruders a defender perceives itself or through its ``K``
 neighbours (``view="k-hop"``: the ``N_A^f`` nearest sensed intruders of each, the paper's
 expanded perception), or, as ``greedy-wide`` and ``random-wide`` (``view="wide"``), among
 every intruder the defender senses itself: the view the learned ``gnn`` is given, so each
-comparison can give both sides the same information. Neither shares intentions.
+comparison can give both sides the same information; or, as ``greedy-azimuth`` and
+``random-azimuth`` (``view="azimuth"``), among the defender's ``N_A^f`` sensed intruders
+nearest its azimuth (the candidates of a ``gnn`` trained with ``--candidates azimuth``).
+Neither shares intentions.
 """
 
 from __future__ import annotations
@@ -17,9 +20,11 @@ from perimeter_defense.policies.base import Policy
 from perimeter_defense.sim.game import Game
 from perimeter_defense.sim.perception import (
     SPARSE_PERCEPTION_ABOVE,
+    candidate_matrix,
     khop_perceived,
     khop_reach,
     sparse_path,
+    with_candidates,
 )
 
 #: Pairs per game above which ``random`` draws one key per reachable pair instead of one per
@@ -27,13 +32,29 @@ from perimeter_defense.sim.perception import (
 #: N = 128 against 128 intruders, are those of the dense draw).
 RANDOM_DENSE_PAIRS = 128 * 128
 #: What a baseline chooses among (see the module's docstring).
-VIEWS = ("k-hop", "wide")
+VIEWS = ("k-hop", "wide", "azimuth")
 
 
 def _check_view(view: str) -> str:
     if view not in VIEWS:
         raise PerimeterDefenseError(f"view must be one of {', '.join(VIEWS)}; got {view!r}")
     return view
+
+
+def azimuth_lists(game: Game) -> sparse.csr_array:
+    """Each defender's ``N_A^f`` sensed intruders nearest its azimuth, as a sparse ``(B N, M)``
+    0/1 matrix."""
+    obs = with_candidates(
+        game.observation(),
+        "azimuth",
+        game.defenders,
+        game.intruders,
+        game.radius,
+        game.defender_alive,
+        game.intruder_alive,
+        game.perception_config,
+    )
+    return candidate_matrix(obs, game.intruders.shape[1])
 
 
 def sensed_lists(obs) -> sparse.csr_array:
@@ -60,6 +81,9 @@ class GreedyPolicy(Policy):
         m = game.intruders.shape[1]
         if self.view == "wide":
             best, _ = game.lowest_payoff_lists(sensed_lists(obs))
+            return best
+        if self.view == "azimuth":
+            best, _ = game.lowest_payoff_lists(azimuth_lists(game))
             return best
         if not sparse_path(obs.team_size * m, SPARSE_PERCEPTION_ABOVE):  # small: dense
             reach = khop_perceived(obs, game.perception_config.hops)
@@ -90,6 +114,8 @@ class RandomPolicy(Policy):
             return np.full((b, n), -1, dtype=np.int64)
         if self.view == "wide":
             return self._act_sparse(sensed_lists(obs), b, n)
+        if self.view == "azimuth":
+            return self._act_sparse(azimuth_lists(game), b, n)
         if sparse_path(n * m, RANDOM_DENSE_PAIRS):
             return self._act_sparse(khop_reach(obs, game.perception_config.hops, m), b, n)
         reach = khop_perceived(obs, game.perception_config.hops)

@@ -31,8 +31,8 @@ PolicyFactory = Callable[..., Policy]
 #: communication neighbours besides; ``state`` is the centralised expert's whole game.
 PERCEPTIONS = {
     "nearest": "its N_A^f nearest sensed intruders (paper section 3.2)",
-    "wide": "every intruder it senses: its N_A^f nearest as candidates, all of them as the"
-    " wide view around the perimeter (learn/wide_view.py)",
+    "wide": "every intruder it senses: its N_A^f nearest (or nearest in azimuth) as"
+    " candidates, all of them as the wide view around the perimeter (learn/wide_view.py)",
     "k-hop": "the N_A^f nearest sensed intruders of itself and of every defender within K hops"
     " (paper section 5.3.1's expanded perception)",
     "component": "every intruder sensed within its connected component of the communication"
@@ -96,6 +96,10 @@ POLICIES: dict[str, PolicySpec | PolicyFactory | str] = {
         partial(GreedyPolicy, view="wide"), replan_every=10, perception="wide"
     ),
     "random-wide": PolicySpec(partial(RandomPolicy, view="wide"), perception="wide"),
+    "greedy-azimuth": PolicySpec(
+        partial(GreedyPolicy, view="azimuth"), replan_every=10, perception="wide"
+    ),
+    "random-azimuth": PolicySpec(partial(RandomPolicy, view="azimuth"), perception="wide"),
     "local-matching": PolicySpec(LocalMatchingPolicy, replan_every=10),
     "component-matching": PolicySpec(
         ComponentMatchingPolicy, replan_every=10, perception="component"
