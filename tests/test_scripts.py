@@ -22,6 +22,7 @@ def _run(monkeypatch, name: str, *args: str) -> None:
 def test_every_script_has_a_smoke_test():
     tested = {
         "ablations.py",
+        "check_install_plan.py",
         "decision_rate_study.py",
         "docs_figures.py",
         "duplicate_pursuit_study.py",
@@ -226,3 +227,18 @@ def test_information_ceiling_scores_every_level_on_a_held_out_game(monkeypatch, 
     ]
     assert all(0 <= r["accuracy"] <= 1 for r in rows)
     assert "| oracle |" in capsys.readouterr().out
+
+
+def test_install_plan_check_refuses_a_plan_that_replaces_torch(monkeypatch, capsys):
+    # the resolver itself runs in make test-rl-latest (it needs the package index)
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("plan", SCRIPTS / "check_install_plan.py")
+    plan = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(plan)
+    clean = [("benchmarl", "1.5.2"), ("torchvision", "0.28.0")]
+    for extra, code in (([], 0), ([("torch", "2.14.1"), ("nvidia-nccl-cu13", "2.30.7")], 1)):
+        monkeypatch.setattr(plan, "planned", lambda *_, e=extra: clean + e)
+        assert plan.main(["benchmarl", "torch==2.13.0"]) == code
+    assert "nvidia-nccl-cu13 2.30.7" in capsys.readouterr().out
+    assert plan.main([]) == 2
