@@ -57,6 +57,8 @@ POLICY_STYLES: dict[str, PolicyStyle] = {
     "random": PolicyStyle("tab:green", "X"),
     "greedy-wide": PolicyStyle("goldenrod", "p"),
     "random-wide": PolicyStyle("darkgreen", "x"),
+    "greedy-azimuth": PolicyStyle("darkorange", "1"),
+    "random-azimuth": PolicyStyle("limegreen", "2"),
     "local-matching": PolicyStyle("tab:brown", "d"),
     "component-matching": PolicyStyle("tab:olive", "H"),
 }
