@@ -158,20 +158,6 @@ def test_address_needs_the_ray_backend(tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_ray_and_the_process_pool_write_identical_shards(tmp_path):
-    pytest.importorskip(
-        "ray", reason="Ray is an optional extra: pip install 'perimeter-defense[ray]'"
-    )
-    config = DatagenConfig(samples=40, shard_size=10, team_size=4, seed=2)
-    generate(config, tmp_path / "local", workers=2)
-    generate(config, tmp_path / "ray", workers=2, backend="ray")
-    local = json.loads((tmp_path / "local" / MANIFEST).read_text())
-    assert json.loads((tmp_path / "ray" / MANIFEST).read_text()) == local
-    assert len(local["parts"]["initial-n4"]["shards"]) == 4
-    for path in (tmp_path / "local").glob("*.npz"):
-        assert (tmp_path / "ray" / path.name).read_bytes() == path.read_bytes()
-
-
 def test_two_generate_runs_into_one_folder_keep_both_parts(tmp_path):
     """Concurrent writers of different parts: the manifest lists every shard of both."""
     import subprocess

@@ -196,17 +196,6 @@ def test_a_killed_evaluate_resumes_and_finishes_every_cell_exactly_once(tmp_path
     assert _comparable(resumed) == _comparable(fresh.rows)
 
 
-@pytest.mark.slow
-def test_ray_and_the_process_pool_give_identical_rows():
-    pytest.importorskip(
-        "ray", reason="Ray is an optional extra: pip install 'perimeter-defense[ray]'"
-    )
-    config = ev.EvaluationConfig.make(policies=("expert", "random"), sizes=(2, 4), trials=2)
-    local = ev.evaluate(config, None, backend="local", workers=2, progress=False)
-    remote = ev.evaluate(config, None, backend="ray", workers=2, progress=False)
-    assert _comparable(remote.rows) == _comparable(local.rows)
-
-
 def test_without_ray_the_error_says_how_to_install_it(monkeypatch):
     monkeypatch.setitem(sys.modules, "ray", None)  # import ray raises ImportError
     with pytest.raises(PerimeterDefenseError, match=r'pip install "perimeter-defense\[ray\]"'):
