@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 
 pytest.importorskip("benchmarl", reason="benchmarl is not installed (the `benchmarl` extra)")
@@ -14,6 +16,7 @@ from perimeter_defense import PerimeterDefenseError  # noqa: E402
 from perimeter_defense.env import OPTIONS  # noqa: E402
 from perimeter_defense.env.benchmarl import (  # noqa: E402
     CONFIG_PATH,
+    GroupReturns,
     PerimeterDefenseTask,
     TaskConfig,
     load_config,
@@ -39,9 +42,9 @@ def test_unknown_task_option_raises(tmp_path):
         load_config(path)
 
 
-def _experiment(tmp_path, agents: str) -> Experiment:
+def _experiment(tmp_path, agents: str, callbacks=None) -> Experiment:
     task = PerimeterDefenseTask.PERIMETER_DEFENSE.get_from_yaml()
-    task.config.update(n_defenders=3, scenario="annulus", agents=agents, max_cycles=8)
+    task.config.update(n_defenders=3, scenario="annulus", agents=agents, max_cycles=4)
     config = ExperimentConfig.get_from_yaml()
     config.max_n_iters = 1
     config.on_policy_collected_frames_per_batch = 16
@@ -66,15 +69,20 @@ def _experiment(tmp_path, agents: str) -> Experiment:
         critic_model_config=mlp,
         seed=0,
         config=config,
+        callbacks=callbacks,
     )
 
 
 @pytest.mark.parametrize("agents", ["defenders", "both"])
 def test_one_mappo_iteration_through_experiment(tmp_path, agents):
-    experiment = _experiment(tmp_path, agents)
+    returns = GroupReturns(show=False)
+    experiment = _experiment(tmp_path, agents, callbacks=[returns])
     assert set(experiment.group_map) == (
         {"defender"} if agents == "defenders" else {"defender", "intruder"}
     )
     experiment.run()
     assert experiment.n_iters_performed == 1
     assert experiment.total_frames == 16
+    # 4-step games: each of the 4 ended within the 16 frames, and each group has its return
+    assert len(returns.history) == 1 and set(returns.history[0]) == set(experiment.group_map)
+    assert all(math.isfinite(v) for v in returns.history[0].values())

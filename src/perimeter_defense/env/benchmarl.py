@@ -44,6 +44,7 @@ from typing import Any
 
 import yaml
 from benchmarl.environments.common import Task, TaskClass
+from benchmarl.experiment.callback import Callback
 
 from perimeter_defense.errors import PerimeterDefenseError
 
@@ -211,3 +212,31 @@ class PerimeterDefenseTask(Task):
     def get_from_yaml(self, path: str | None = None) -> PerimeterDefenseClass:
         """The task with the config of ``path`` (default: the YAML file inside the package)."""
         return PerimeterDefenseClass(name=self.name, config=load_config(path))
+
+
+class GroupReturns(Callback):
+    """Each group's mean episode return after every collection, printed and kept.
+
+    BenchMARL's progress bar shows the mean over groups, which is about 0 when defenders and
+    intruders (``agents: both``) play a zero-sum game; this shows them apart. Pass it as
+    ``Experiment(..., callbacks=[GroupReturns()])``; ``history`` holds one dict per
+    iteration, ``{group: mean return of the episodes that ended}`` (NaN if none ended).
+    """
+
+    def __init__(self, show: bool = True) -> None:
+        super().__init__()
+        self.show = show
+        self.history: list[dict[str, float]] = []
+
+    def on_batch_collected(self, batch: Any) -> None:
+        ended = batch.get(("next", "done")).squeeze(-1)
+        row = {}
+        for group in self.experiment.group_map:
+            # the episode's return, averaged over the group's agents, where an episode ends
+            total = batch.get(("next", group, "episode_reward")).mean(dim=-2).squeeze(-1)
+            done = total[ended]
+            row[group] = float(done.mean()) if done.numel() else math.nan
+        self.history.append(row)
+        if self.show:
+            parts = ", ".join(f"{g} {v:+.3f}" for g, v in row.items())
+            print(f"iteration {len(self.history)}: mean return {parts}")
