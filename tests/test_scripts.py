@@ -22,6 +22,7 @@ def _run(monkeypatch, name: str, *args: str) -> None:
 def test_every_script_has_a_smoke_test():
     tested = {
         "ablations.py",
+        "candidate_rank_study.py",
         "check_install_plan.py",
         "decision_rate_study.py",
         "docs_figures.py",
@@ -242,3 +243,13 @@ def test_install_plan_check_refuses_a_plan_that_replaces_torch(monkeypatch, caps
         assert plan.main(["benchmarl", "torch==2.13.0"]) == code
     assert "nvidia-nccl-cu13 2.30.7" in capsys.readouterr().out
     assert plan.main([]) == 2
+
+
+def test_candidate_rank_study_ranks_the_expert_target_by_each_ordering(monkeypatch, capsys):
+    _run(monkeypatch, "candidate_rank_study.py", "--sizes", "12", "--steps", "0", "5")
+    rows = [line for line in capsys.readouterr().out.splitlines() if line.startswith("| 12 |")]
+    assert len(rows) == 6 and {r.split(" | ")[2] for r in rows} == {
+        "distance",
+        "azimuth arc",
+        "breaching arc",
+    }
