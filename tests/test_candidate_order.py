@@ -81,6 +81,28 @@ def test_azimuth_candidates_are_the_sensed_intruders_nearest_in_azimuth_clockwis
         with_candidates(obs, "north", *_state(game))
 
 
+@pytest.mark.parametrize("n, seed", [(3, 0), (40, 1), (400, 2)])
+def test_mixed_candidates_are_the_nearest_half_then_the_nearest_in_azimuth(n, seed):
+    from perimeter_defense.sim.perception import sensed_intruders
+
+    game = Game(sample_scenario(n, seed=seed, games=2))
+    game.intruder_alive[:, ::5] = False
+    obs = game.observation()
+    mixed = with_candidates(obs, "mixed", *_state(game))
+    sensed, distance = sensed_intruders(*_state(game))
+    psi_a = np.arctan2(game.intruders[..., 1], game.intruders[..., 0])
+    gap = np.abs(wrap_angle(psi_a[:, None, :] - game.defenders[..., 0:1]))
+    k = min(10, n)
+    for b in range(2):
+        for i in range(n):
+            own = np.flatnonzero(sensed[b, i])
+            near = own[np.argsort(distance[b, i, own], kind="stable")][: k // 2]
+            rest = [j for j in own[np.argsort(gap[b, i, own], kind="stable")] if j not in near]
+            want = set(near) | set(rest[: k - len(near)])
+            got = set(mixed.candidates[b, i][mixed.candidate_mask[b, i]])
+            assert got == want
+
+
 def _state(game: Game):
     return (
         game.defenders,

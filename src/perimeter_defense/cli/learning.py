@@ -450,7 +450,8 @@ def add_dagger(sub: argparse._SubParsersAction) -> None:
         default=d.candidates,
         choices=CANDIDATE_ORDERS,
         help="how each defender picks its candidates among what it senses: its nearest"
-        f" (distance, the paper's) or its nearest in azimuth (default: {d.candidates})",
+        " (distance, the paper's), its nearest in azimuth (azimuth), or half its nearest and"
+        f" the others nearest in azimuth (mixed) (default: {d.candidates})",
     )
     p.add_argument("--seed", type=seed_int, default=d.seed, help="seed (default: 0)")
     p.add_argument(

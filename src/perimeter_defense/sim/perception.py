@@ -379,11 +379,15 @@ def observe(
 
 
 #: How a defender picks its ``N_A^f`` candidates among the intruders it senses: the nearest
-#: (paper section 3.2), or those nearest its own azimuth. At the default density the
-#: expert's target of a defender is among its ten nearest sensed intruders 7 % of the time
-#: at N = 1000 and among the ten nearest in azimuth 66 % (seed 30000, the game's start): a
-#: defender high on the dome reaches far intruders in time, so distance ranks them late.
-CANDIDATE_ORDERS = ("distance", "azimuth")
+#: (paper section 3.2), those nearest its own azimuth, or ``mixed``: its ``N_A^f // 2``
+#: nearest, then the others nearest its azimuth (the urgent threats and the far targets).
+#: At the default density the expert's target of a defender is among its ten nearest sensed
+#: intruders 7 % of the time at N = 1000 and among the ten nearest in azimuth 66 % (seed
+#: 30000, the game's start; scripts/candidate_rank_study.py): a defender high on the dome
+#: reaches far intruders in time, so distance ranks them late.
+CANDIDATE_ORDERS = ("distance", "azimuth", "mixed")
+#: Under ``mixed``, the share of the candidate slots that go to the nearest intruders.
+MIXED_NEAREST = 0.5
 
 
 def nearest_in_azimuth_reference(
@@ -411,6 +415,24 @@ def nearest_in_azimuth_reference(
     return np.where(valid, chosen, 0), valid
 
 
+def merge_candidates(
+    first: np.ndarray, first_valid: np.ndarray, then: np.ndarray, then_valid: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """``first``, then the entries of ``then`` not already in it, in order, up to
+    ``then``'s width. Shapes: ``(B, N, a)`` and ``(B, N, k)`` (``a <= k``) -> ``(B, N, k)``."""
+    k, a = then.shape[-1], first.shape[-1]
+    seen = ((then[..., :, None] == first[..., None, :]) & first_valid[..., None, :]).any(-1)
+    fresh = then_valid & ~seen
+    # the fresh entries of `then` first, in their order: a stable sort on "not fresh"
+    order = np.argsort(~fresh, axis=-1, kind="stable")
+    rest = np.take_along_axis(then, order, -1)[..., : k - a]
+    rest_valid = np.take_along_axis(fresh, order, -1)[..., : k - a]
+    return (
+        np.concatenate([first, rest], -1),
+        np.concatenate([first_valid, rest_valid], -1),
+    )
+
+
 def with_candidates(
     observation: Observation,
     order: str,
@@ -435,16 +457,13 @@ def with_candidates(
     mask = np.zeros((b, n, f), dtype=bool)
     features = np.zeros((b, n, f, 3))
     if k > 0 and n > 0:
-        chosen, valid = spatial.nearest_in_azimuth(
-            defenders,
-            intruders,
-            radius,
-            defender_alive,
-            intruder_alive,
-            config.field_of_view,
-            config.sensing_range,
-            k,
-        )
+        args = (defenders, intruders, radius, defender_alive, intruder_alive)
+        sensing = (config.field_of_view, config.sensing_range)
+        chosen, valid = spatial.nearest_in_azimuth(*args, *sensing, k)
+        if order == "mixed":
+            near = int(k * MIXED_NEAREST)
+            nearest, near_valid = spatial.nearest_sensed(*args, *sensing, near)
+            chosen, valid = merge_candidates(nearest, near_valid, chosen, valid)
         candidates[..., :k], mask[..., :k], features[..., :k, :] = candidate_slots(
             defenders, intruders, radius, chosen, valid
         )
