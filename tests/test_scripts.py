@@ -31,6 +31,7 @@ def test_every_script_has_a_smoke_test():
         "local_reference_study.py",  # its smoke test: tests/test_local_matching.py
         "paper_units_study.py",
         "scale_study.py",
+        "urgent_threats_study.py",
         "preset_study.py",
         "quadrotor_study.py",
     }
@@ -253,3 +254,14 @@ def test_candidate_rank_study_ranks_the_expert_target_by_each_ordering(monkeypat
         "azimuth arc",
         "breaching arc",
     }
+
+
+def test_urgent_threats_study_plays_each_policy_on_the_same_game(monkeypatch, capsys):
+    _run(
+        monkeypatch,
+        "urgent_threats_study.py",
+        *("--size", "8", "--steps", "60", "--urgent", "3"),
+        *("--policy", "random", "--policy", "greedy"),
+    )
+    rows = [line for line in capsys.readouterr().out.splitlines() if line.startswith("| ")]
+    assert rows[0].startswith("| policy | intruded |") and len(rows) == 4
