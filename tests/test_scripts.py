@@ -264,4 +264,4 @@ def test_urgent_threats_study_plays_each_policy_on_the_same_game(monkeypatch, ca
         *("--policy", "random", "--policy", "greedy"),
     )
     rows = [line for line in capsys.readouterr().out.splitlines() if line.startswith("| ")]
-    assert rows[0].startswith("| policy | intruded |") and len(rows) == 4
+    assert rows[0].startswith("| policy | intruded |") and len(rows) == 3  # header, 2 policies
