@@ -497,9 +497,10 @@ class CoordinationPolicy(Policy):
         self.previous = None
         self._last = None
 
-    def logits(self, game: Game) -> tuple[np.ndarray, Observation, CoordInputs]:
+    def inputs(self, game: Game) -> tuple[CoordInputs, Observation]:
+        """The network's inputs on this game, as its checkpoint says to build them."""
         cfg = self.model.config
-        inputs, obs = coord_inputs(
+        return coord_inputs(
             game,
             self.previous,
             cfg.n_candidates,
@@ -508,22 +509,15 @@ class CoordinationPolicy(Policy):
             cfg.wide,
             cfg.candidates,
         )
+
+    def logits(self, game: Game) -> tuple[np.ndarray, Observation, CoordInputs]:
+        inputs, obs = self.inputs(game)
         out = self.model.decide(**inputs.torch())
         return out.numpy(), obs, inputs
 
     def forward_pass(self, game: Game):
         """A call of the network alone on this game's inputs (for timing)."""
-        cfg = self.model.config
-        inputs, _ = coord_inputs(
-            game,
-            self.previous,
-            cfg.n_candidates,
-            cfg.lengths,
-            cfg.breaching_feature,
-            cfg.wide,
-            cfg.candidates,
-        )
-        tensors = inputs.torch()
+        tensors = self.inputs(game)[0].torch()
 
         def forward() -> None:
             self.model.decide(**tensors)
