@@ -19,7 +19,7 @@ ray = pytest.importorskip(
 @pytest.fixture(scope="module", autouse=True)
 def local_ray():
     # the backend leaves a session it did not start running, so both tests share this one
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, ignore_reinit_error=True)
     yield
     ray.shutdown()
 
