@@ -138,3 +138,42 @@ def game_section(quick: bool) -> Figures:
         figures[f"{name}_100v100_steps"] = int(result.steps.max())
         figures[f"{name}_100v100_steps_per_s"] = int(result.steps.max()) / seconds
     return figures
+
+
+def threat_section(quick: bool) -> Figures:
+    """Each intruder's most threatening defender over a stretch of one large game, asked at
+    every step: remembered between steps (the game's path) vs searched afresh each time."""
+    from perimeter_defense.sim.game import Game
+    from perimeter_defense.sim.spatial import threat_argmin
+    from perimeter_defense.sim.threat_memory import ThreatMemory
+
+    n, steps = (1000, 40) if quick else (10000, 60)
+    game = Game(sample_scenario(n, seed=0))
+    greedy = GreedyPolicy()
+    greedy.reset(game, np.random.default_rng(0))
+    states = []
+    for _ in range(steps):  # the states first: both sides answer the same questions
+        states.append((game.defenders, game.intruders, game.defender_alive.copy()))
+        game.step(greedy.act(game))
+    rows = np.ones(game.intruder_alive.shape, dtype=bool)
+    tiny = Game(sample_scenario(3, seed=0))  # compiled before the clock
+    state = (tiny.defenders, tiny.intruders, tiny.defender_alive)
+    threat_argmin(*state, tiny.intruder_alive, tiny.radius)
+    ThreatMemory().query(*state, tiny.intruder_alive, tiny.radius)
+
+    start = time.perf_counter()
+    searched = [threat_argmin(*state, rows, game.radius)[0] for state in states]
+    search_s = time.perf_counter() - start
+    memory = ThreatMemory()
+    start = time.perf_counter()
+    recalled = [memory.query(*state, rows, game.radius)[0] for state in states]
+    memory_s = time.perf_counter() - start
+    return {
+        "n": n,
+        "steps": steps,
+        "search_ms_per_step": 1e3 * search_s / steps,
+        "memory_ms_per_step": 1e3 * memory_s / steps,
+        "speedup": search_s / memory_s,
+        "recalled_share": memory.recalled / max(memory.recalled + memory.searched, 1),
+        "same_answers": float(all(np.array_equal(a, b) for a, b in zip(searched, recalled))),
+    }
