@@ -31,12 +31,7 @@ from perimeter_defense.experiments.benchmark_learning import (
     learned_section,
 )
 from perimeter_defense.experiments.benchmark_scaling import scaling_section
-from perimeter_defense.experiments.benchmark_sim import (
-    expert_section,
-    game_section,
-    solver_section,
-    threat_section,
-)
+from perimeter_defense.experiments.benchmark_sim import expert_section, game_section, solver_section
 from perimeter_defense.experiments.measure import Section, Target
 
 # ----------------------------------------------------------------------------------------
@@ -65,16 +60,6 @@ SECTIONS: list[Section] = [
         (Target("n1000_total_s", 1.0, False, "expert at n = 1000", "s"),),
     ),
     Section("game", "batched game loop, steps per second", game_section),
-    Section(
-        "threats",
-        "each intruder's most threatening defender at every step of a large game (N = 10000;"
-        " quick: 1000), remembered between steps vs searched afresh",
-        threat_section,
-        (
-            Target("speedup", 1.5, True, "remembered vs fresh threat search", "x"),
-            Target("same_answers", 1.0, True, "remembered answers equal the search's", ""),
-        ),
-    ),
     ENV_SECTION,
     Section(
         "learned",

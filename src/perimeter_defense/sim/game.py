@@ -27,7 +27,7 @@ from perimeter_defense.sim.perception import (
 from perimeter_defense.sim.quadrotor import DEFENDER_DYNAMICS, Vehicles, point_summary
 from perimeter_defense.sim.scenarios import Scenario
 from perimeter_defense.sim.solver import solve_pairs
-from perimeter_defense.sim.threat_memory import ThreatMemory
+from perimeter_defense.sim.spatial import threat_argmin
 
 #: Intruder strategies (rules section 3).
 INTRUDER_STRATEGIES = ("matched", "threat", "radial")
@@ -200,8 +200,6 @@ class Game:
         self.breaching = np.full((b, m), np.nan)
         self.defender_breaching = np.full((b, n), np.nan)
         self._cache: dict[str, object] = {}
-        self.threats = ThreatMemory()
-        """Remembered threat searches of the sparse path (exact; see its module)."""
         self.vehicles = (
             Vehicles(self.defenders, self.radius, config.dt)
             if config.defender_dynamics == "quadrotor"
@@ -352,8 +350,7 @@ class Game:
 
         ``method``: ``"dense"`` (the reference: lazy searches over all ``N M`` pairs),
         ``"sparse"`` (the assigned defenders by list, the most threatening one by a
-        branch-and-bound over a tree, :func:`~perimeter_defense.sim.spatial.threat_argmin`,
-        remembered between calls by :attr:`threats`)
+        branch-and-bound over a tree, :func:`~perimeter_defense.sim.spatial.threat_argmin`)
         or ``None``, sparse above ``SPARSE_PAIRS_ABOVE`` pairs per game; the same answer.
         """
         strategy = self.config.intruder_strategy
@@ -409,7 +406,7 @@ class Game:
                 )
                 matched[gi[first], aj[first]] = best
         unmatched = matched < 0
-        threat, _ = self.threats.query(
+        threat, _ = threat_argmin(
             self.defenders,
             self.intruders,
             self.defender_alive,

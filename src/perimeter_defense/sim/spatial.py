@@ -348,30 +348,11 @@ def _pop(keys, items, size):
 
 @numba.njit(cache=True)
 def _threat_tree(
-    defenders,
-    intruders,
-    g,
-    alive_idx,
-    unit,
-    tree,
-    rows,
-    radius,
-    nu,
-    samples,
-    index,
-    value,
-    skin,
-    members,
-    member_payoffs,
-    counts,
-    threshold,
+    defenders, intruders, g, alive_idx, unit, tree, rows, radius, nu, samples, index, value
 ):
     # best-first branch and bound: boxes and defenders in order of their lower bound; stop
     # once the smallest bound left exceeds the best exact payoff (with a margin, so that
-    # every defender that could equal it is solved and ties go to the lowest index).
-    # With skin > 0 the search goes on to best + skin and keeps the defenders found there
-    # (at most members.shape[2], lowest payoffs first) with a threshold that every other
-    # alive defender's payoff reaches: what ThreatMemory certifies its recalls against.
+    # every defender that could equal it is solved and ties go to the lowest index)
     perm, start, stop, left, right, lo, hi = tree
     bx = np.empty(samples)
     by = np.empty(samples)
@@ -379,9 +360,6 @@ def _threat_tree(
     gap2 = np.empty(samples)
     keys = np.empty(64)
     items = np.empty(64, np.int64)
-    seen_d = np.empty(alive_idx.shape[0], np.int64)
-    seen_p = np.empty(alive_idx.shape[0])
-    cap = members.shape[2]
     for q in range(rows.shape[0]):
         a = rows[q]
         x, y = intruders[g, a, 0], intruders[g, a, 1]
@@ -396,19 +374,15 @@ def _threat_tree(
         best = math.inf
         best_i = -1
         size = 0
-        seen = 0
         keys, items, size = _push(keys, items, size, -math.inf, 0)
         while size > 0:
             key, item, size = _pop(keys, items, size)
-            if radius * key - 1e-9 * radius * (1.0 + abs(key)) > best + skin:
+            if radius * key - 1e-9 * radius * (1.0 + abs(key)) > best:
                 break
             if item < 0:  # a defender
                 li = -item - 1
                 d = alive_idx[li]
                 p = _pair_payoff(defenders[g, d, 0], defenders[g, d, 1], x, y, radius, nu)
-                seen_d[seen] = d
-                seen_p[seen] = p
-                seen += 1
                 if p < best or (p == best and d < best_i):
                     best = p
                     best_i = d
@@ -434,22 +408,6 @@ def _threat_tree(
                 )
         index[g, a] = best_i
         value[g, a] = best
-        if cap == 0:
-            continue
-        # every defender not solved here has a bound, so a payoff, above best + skin
-        limit = best + skin
-        kept = 0
-        for t in np.argsort(seen_p[:seen], kind="mergesort"):
-            if seen_p[t] > limit:
-                break
-            if kept == cap:
-                limit = seen_p[t]  # the ones left out reach this payoff
-                break
-            members[g, a, kept] = seen_d[t]
-            member_payoffs[g, a, kept] = seen_p[t]
-            kept += 1
-        counts[g, a] = kept
-        threshold[g, a] = limit
 
 
 def threat_argmin(
@@ -459,8 +417,6 @@ def threat_argmin(
     rows: np.ndarray,
     radius: float,
     speed_ratio: float = 1.0,
-    skin: float = 0.0,
-    lists: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Most threatening alive defender of each intruder in ``rows`` (``(B, M)`` bool).
 
@@ -468,23 +424,10 @@ def threat_argmin(
     payoff, ties to the lowest index), visiting only the tree boxes whose lower bound does not
     exceed the best payoff found. Returns two ``(B, M)`` arrays, ``-1`` and ``inf`` outside
     ``rows`` or without an alive defender.
-
-    ``lists = (members (B, M, K), payoffs (B, M, K), counts (B, M), threshold (B, M))``,
-    filled for ``rows``: the defenders (at most ``K``, lowest payoffs first) whose payoff is
-    within ``skin`` metres of the lowest, their payoffs, and a payoff that every other alive
-    defender reaches (see
-    :class:`~perimeter_defense.sim.threat_memory.ThreatMemory`).
     """
     b, m = rows.shape
     index = np.full((b, m), -1, dtype=np.int64)
     value = np.full((b, m), np.inf)
-    if lists is None:
-        lists = (
-            np.zeros((b, m, 0), np.int64),
-            np.zeros((b, m, 0)),
-            np.zeros((b, m), np.int64),
-            np.zeros((b, m)),
-        )
     defenders = np.ascontiguousarray(defenders, dtype=float)
     intruders = np.ascontiguousarray(intruders, dtype=float)
     for g in range(b):
@@ -507,8 +450,6 @@ def threat_argmin(
             ARC_SAMPLES,
             index,
             value,
-            float(skin),
-            *lists,
         )
     return index, value
 
