@@ -85,21 +85,40 @@ def test_collect_and_train_smoke(checkpoint):
     assert model(**x.torch()).shape == (10, 11)
 
 
-@pytest.mark.parametrize("n, seed", [(5, 0), (40, 1), (150, 2)])
-def test_fused_inference_equals_the_reference_forward(n, seed):
+@pytest.mark.parametrize(
+    "n, seed, wide, defender_rounds",
+    [(5, 0, False, 0), (40, 1, False, 0), (150, 2, False, 0), (40, 3, True, 2), (150, 4, False, 1)],
+)
+def test_fused_inference_equals_the_reference_forward(n, seed, wide, defender_rounds):
     """decide() regroups forward(); on random weights and states both give the same logits."""
     torch.manual_seed(seed)
-    model = CoordinationNetwork(CoordConfig(hidden=24, message=12, rounds=3)).eval()
+    config = CoordConfig(
+        hidden=24, message=12, rounds=3, wide=wide, defender_rounds=defender_rounds
+    )
+    model = CoordinationNetwork(config).eval()
     game = Game(sample_scenario(n, seed=seed, games=2))
     rng = np.random.default_rng(seed)
     game.intruder_alive[rng.random(game.intruder_alive.shape) < 0.2] = False
     game.defender_alive[rng.random(game.defender_alive.shape) < 0.2] = False
-    x, _ = coord_inputs(game, None)
+    x, _ = coord_inputs(game, None, wide=wide)
     with torch.no_grad():
         ref = model(**x.torch())
     fast = model.decide(**x.torch())
     np.testing.assert_allclose(fast.numpy(), ref.numpy(), rtol=1e-4, atol=1e-4)
     assert torch.equal(fast.argmax(-1), ref.argmax(-1))
+
+
+def test_fused_inference_follows_new_weights():
+    """decide() keeps its folded weights only while the parameters stay as they were."""
+    torch.manual_seed(5)
+    model = CoordinationNetwork(CoordConfig(hidden=16, message=8, rounds=2)).eval()
+    x, _ = coord_inputs(Game(sample_scenario(20, seed=5)), None)
+    model.decide(**x.torch())
+    with torch.no_grad():
+        for p in model.parameters():
+            p.mul_(1.5)
+        ref = model(**x.torch())
+    np.testing.assert_allclose(model.decide(**x.torch()).numpy(), ref.numpy(), atol=1e-4)
 
 
 def test_shipped_network_decides_the_same_on_both_paths():

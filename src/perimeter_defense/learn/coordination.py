@@ -28,6 +28,7 @@ All tensors are per defender or per edge (edges of the symmetrised communication
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -339,55 +340,107 @@ class CoordinationNetwork(nn.Module):
         z = self.encoder(torch.cat([cand, mf], -1)) * mf
         geo = self._edge_geometry(rot, dxyz, src, dst)
         state, z = self._defender_state(z, cmask, wide, geo, src, dst, fused=True)
-        ctx = self._context(z, cmask, state)
+        # _context with its masks made once: z is zero outside the mask here
+        hidden = ~cmask.unsqueeze(-1)
+        has_any = cmask.any(1, keepdim=True)
+        share = 1.0 / mf.sum(1).clamp_min(1.0)
+
+        def context(z: torch.Tensor) -> torch.Tensor:
+            zmax = torch.where(has_any, z.masked_fill(hidden, -1e4).amax(1), 0.0)
+            out = self.pool(torch.cat([zmax, z.sum(1) * share], -1))
+            return out if state is None else out + state
+
+        ctx = context(z)
         logits = self._logits(z, ctx, cmask)
         if not cfg.use_messages or cfg.rounds == 0:
             return logits
-        pe, pa, pb, ph = self._matches(cmask, cpos, geo, src, dst)
-        slot = dst[pe] * f + pa
-        srow = src[pe] * f + pb
-        count = torch.zeros(t * f, 1, dtype=cand.dtype).index_add_(0, slot, ph)
-        ph_np, srow_np, pe_np, slot_np = (
-            np.ascontiguousarray(x.numpy()) for x in (ph[:, 0], srow, pe, slot)
+        # the matched triples of _matches, found by one compiled pass over the edges
+        pe_np, slot_np, srow_np, ph_np = _match_triples(
+            np.ascontiguousarray(cpos.numpy()),
+            np.ascontiguousarray(cmask.numpy()),
+            np.ascontiguousarray(src.numpy()),
+            np.ascontiguousarray(dst.numpy()),
+            float(self.config.sigma),
         )
+        slot = torch.from_numpy(slot_np)
+        ph = torch.from_numpy(ph_np).unsqueeze(-1)
+        count = torch.zeros(t * f, 1, dtype=cand.dtype).index_add_(0, slot, ph)
         d = cfg.message
-        for r in range(cfg.rounds):
-            send0, send2 = _linears(self.send[r])
-            edge0, edge2 = _linears(self.edge[r])
-            update0, update2 = _linears(self.update[r])
+        h = z.shape[-1]
+        for r, weights in enumerate(self._round_weights()):
+            send_rows, send_hold, send_bias, edge_a, edge_ph, edge_geo, edge_bias = weights[:7]
+            update_z, update_ctx, folded, folded_count, update_bias = weights[7:]
             logp = torch.log_softmax(logits, -1)[:, :f].clamp_min(-20)
-            # send0 on [z, logp, payoff, hold]: the hold logit is one number per defender
-            w = send0.weight
-            hid = (
-                z @ w[:, : z.shape[-1]].T
-                + logp.unsqueeze(-1) * w[:, -3]
-                + cand[..., 3:4] * w[:, -2]
-                + (logits[:, f:] * w[:, -1]).unsqueeze(1)
-                + send0.bias
-            )
-            sent = send2(torch.relu(hid)) * mf  # (T, F, d)
+            # send0 on [z, logp, payoff, hold]: one product on the candidate rows, and the
+            # hold logit as one number per defender
+            rows = torch.cat([z, logp.unsqueeze(-1), cand[..., 3:4]], -1).reshape(t * f, h + 2)
+            hid = torch.addmm(send_bias, rows, send_rows).view(t, f, -1)
+            hid += (logits[:, f:] * send_hold).unsqueeze(1)
+            sent = _linears(self.send[r])[1](hid.relu_())
+            sent *= mf  # (T, F, d)
             # edge0 on [sent[srow] * ph, ph, geo]: linear, so gather its per-row terms
-            w1 = edge0.weight
-            a = sent.reshape(t * f, d) @ w1[:, :d].T  # (T F, h)
-            g = geo @ w1[:, d + 1 :].T + edge0.bias  # (E, h)
+            a = sent.reshape(t * f, d) @ edge_a  # (T F, h)
+            g = torch.addmm(edge_bias, geo, edge_geo)  # (E, h)
             # sum_P ph * edge2(hidden) = edge2.weight @ (sum_P ph * hidden) + bias * count
             pooled = torch.zeros(t * f, a.shape[-1], dtype=a.dtype)
-            bias = w1[:, d].contiguous().numpy()
-            _edge_pool(a.numpy(), bias, g.numpy(), ph_np, srow_np, pe_np, slot_np, pooled.numpy())
-            inbox = pooled @ edge2.weight.T + count * edge2.bias  # (T F, d)
-            # update0 on [z, ctx, inbox, count]: ctx is one row per defender
-            wu = update0.weight
-            h = z.shape[-1]
-            pre = (
-                z @ wu[:, :h].T
-                + (ctx @ wu[:, h : 2 * h].T).unsqueeze(1)
-                + (inbox @ wu[:, 2 * h : 2 * h + d].T + count * wu[:, -1]).view(t, f, -1)
-                + update0.bias
+            _edge_pool(
+                a.numpy(),
+                edge_ph.numpy(),
+                g.numpy(),
+                ph_np,
+                srow_np,
+                pe_np,
+                slot_np,
+                pooled.numpy(),
             )
-            z = z + update2(torch.relu(pre)) * mf
-            ctx = self._context(z, cmask, state)
+            # update0 on [z, ctx, inbox, count], the inbox being edge2 of the pooled sum: the
+            # two layers are one product (weights folded), ctx one row per defender
+            pre = torch.addmm(update_bias, z.reshape(t * f, h), update_z)
+            pre.addmm_(pooled, folded)
+            pre += count * folded_count
+            pre = pre.view(t, f, -1)
+            pre += (ctx @ update_ctx).unsqueeze(1)
+            step = _linears(self.update[r])[1](pre.relu_())
+            step *= mf
+            z = z + step
+            ctx = context(z)
             logits = self._logits(z, ctx, cmask)
         return logits
+
+    def _round_weights(self) -> list[tuple[torch.Tensor, ...]]:
+        """Per message round, the pieces of its layers that :meth:`decide` multiplies by, as
+        contiguous (transposed) tensors, the edge and update layers folded where they are
+        linear in a row; kept until a parameter changes (its version counter moves)."""
+        key = tuple((id(p), p._version) for p in self.parameters())
+        cached = getattr(self, "_round_cache", None)
+        if cached is not None and cached[0] == key:
+            return cached[1]
+        h, d = self.config.hidden, self.config.message
+        out = []
+        with torch.no_grad():
+            for r in range(self.config.rounds):
+                send0, _ = _linears(self.send[r])
+                edge0, edge2 = _linears(self.edge[r])
+                update0, _ = _linears(self.update[r])
+                w, w1, wu = send0.weight, edge0.weight, update0.weight
+                w_in = wu[:, 2 * h : 2 * h + d]
+                pieces = (
+                    w[:, : h + 2].T,  # on [z, logp, payoff]
+                    w[:, -1],  # on the hold logit
+                    send0.bias,
+                    w1[:, :d].T,  # on the matched message
+                    w1[:, d],  # on the kernel weight
+                    w1[:, d + 1 :].T,  # on the edge geometry
+                    edge0.bias,
+                    wu[:, :h].T,  # on z
+                    wu[:, h : 2 * h].T,  # on the context
+                    (w_in @ edge2.weight).T,  # on the pooled hidden units
+                    w_in @ edge2.bias + wu[:, -1],  # on the count
+                    update0.bias,
+                )
+                out.append(tuple(x.detach().clone().contiguous() for x in pieces))
+        object.__setattr__(self, "_round_cache", (key, out))
+        return out
 
 
 def _linears(block: nn.Module) -> tuple[nn.Linear, nn.Linear]:
@@ -395,6 +448,48 @@ def _linears(block: nn.Module) -> tuple[nn.Linear, nn.Linear]:
     first, _, second = list(block.children())
     assert isinstance(first, nn.Linear) and isinstance(second, nn.Linear)
     return first, second
+
+
+@numba.njit(cache=True)
+def _match_triples(cpos, cmask, src, dst, sigma):  # pragma: no cover - compiled
+    # the (edge, a, b) triples of CoordinationNetwork._matches, in its (row-major) order:
+    # receiver slot a and sender slot b within 6 sigma; returned as the edge, the flat
+    # receiver and sender rows (node * F + slot) and the kernel weight
+    f = cmask.shape[1]
+    cut2 = np.float32((6.0 * sigma) ** 2)
+    total = 0
+    for e in range(src.shape[0]):
+        s, d = src[e], dst[e]
+        for a in range(f):
+            if cmask[d, a]:
+                for b in range(f):
+                    if cmask[s, b]:
+                        dx = cpos[d, a, 0] - cpos[s, b, 0]
+                        dy = cpos[d, a, 1] - cpos[s, b, 1]
+                        if dx * dx + dy * dy < cut2:
+                            total += 1
+    pe = np.empty(total, np.int64)
+    slot = np.empty(total, np.int64)
+    srow = np.empty(total, np.int64)
+    ph = np.empty(total, np.float32)
+    two_s2 = np.float32(2.0 * sigma**2)
+    k = 0
+    for e in range(src.shape[0]):
+        s, d = src[e], dst[e]
+        for a in range(f):
+            if cmask[d, a]:
+                for b in range(f):
+                    if cmask[s, b]:
+                        dx = cpos[d, a, 0] - cpos[s, b, 0]
+                        dy = cpos[d, a, 1] - cpos[s, b, 1]
+                        d2 = dx * dx + dy * dy
+                        if d2 < cut2:
+                            pe[k] = e
+                            slot[k] = d * f + a
+                            srow[k] = s * f + b
+                            ph[k] = np.float32(math.exp(-d2 / two_s2))
+                            k += 1
+    return pe, slot, srow, ph
 
 
 @numba.njit(cache=True)
