@@ -64,9 +64,10 @@ lint: install-dev
 docs: install-docs
 	$(BIN)/python -m sphinx -b html -q $(SPHINXOPTS) docs docs/_build/html
 
+# one worker per core; a test file stays on one worker (its module fixtures are built once)
 test: lint
 	$(MAKE) docs SPHINXOPTS="-W --keep-going"
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n auto --dist loadfile
 
 VENV_RL := .venv-rl
 $(VENV_RL)/.installed: pyproject.toml

@@ -262,9 +262,9 @@ def test_a_full_disk_names_the_file(capsys, tmp_path, monkeypatch):
         raise OSError(errno.ENOSPC, "No space left on device")
 
     monkeypatch.setattr(os, "fsync", full)
-    target = tmp_path / "game.npz"
-    code, _, err = run(capsys, "simulate", "--team-size", "2", "--trajectory", str(target))
-    assert code == 2 and f"{str(target)!r}: No space left on device" in err
+    monkeypatch.chdir(tmp_path)  # a short name: a long one is shortened in the message
+    code, _, err = run(capsys, "simulate", "--team-size", "2", "--trajectory", "game.npz")
+    assert code == 2 and "'game.npz': No space left on device" in err
     assert os.listdir(tmp_path) == []
 
 
