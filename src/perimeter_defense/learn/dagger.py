@@ -62,6 +62,7 @@ from perimeter_defense.learn.wide_view import WIDE_CHANNELS
 from perimeter_defense.policies.base import Policy
 from perimeter_defense.policies.expert import ExpertPolicy
 from perimeter_defense.sim.game import Game
+from perimeter_defense.sim.loop import run
 from perimeter_defense.sim.rules import Rules
 from perimeter_defense.sim.scenarios import sample_scenario
 
@@ -138,51 +139,47 @@ def collect(
     )
     policy.reset(game, np.random.default_rng(seed))
     prev: np.ndarray | None = None
-    targets = np.full(game.defender_alive.shape, -1, dtype=np.int64)
-    opponents = None
     out: dict[str, list] = {k: [] for k in (WIDE_FIELDS if wide else FIELDS)}
-    replan, since, step = True, 0, 0
-    while not game.done.all():
-        if step % record_every == 0:
-            inputs, obs = coord_inputs(
-                game,
-                prev if use_previous else None,
-                lengths=lengths,
-                breaching=breaching,
-                wide=wide,
-                candidates=candidates,
-            )
-            labels = label_states(game, obs, label_sees, prev, keep_bonus, window)
-            label = labels.label.reshape(games, n)
-            live = ~game.done
-            f = obs.candidates.shape[-1]
-            shp = (games, n)
-            if wide:
-                assert inputs.wide is not None
-                out["wide"].append(inputs.wide.reshape(*shp, -1)[live])
-            out["game"].append(seed + np.flatnonzero(live))
-            for k, v in (
-                ("cand", inputs.cand.reshape(*shp, f, -1)),
-                ("cmask", inputs.cmask.reshape(*shp, f)),
-                ("cpos", inputs.cpos.reshape(*shp, f, 2)),
-                ("rot", inputs.rot.reshape(*shp, 2)),
-                ("dxyz", inputs.dxyz.reshape(*shp, 3)),
-                ("nbr", obs.neighbours.astype(np.int16)),
-                ("nmask", obs.neighbour_mask),
-                ("label", label.astype(np.int8)),
-                ("gap", np.minimum(labels.gap, GAP_NONE).reshape(*shp, f).astype(np.float16)),
-                ("arc", labels.arc.reshape(shp)),
-            ):
-                out[k].append(v[live])
-        if replan or since >= replan_every:
-            targets = policy.act(game)
-            prev = targets
-            opponents = game.intruder_opponents(targets)
-            since = 0
-        event = game.step(targets, opponents)
-        since += 1
-        step += 1
-        replan = bool(event.any())
+
+    def record(game: Game, targets: np.ndarray) -> None:
+        if int(game.steps.max()) % record_every != 0:
+            return
+        inputs, obs = coord_inputs(
+            game,
+            prev if use_previous else None,
+            lengths=lengths,
+            breaching=breaching,
+            wide=wide,
+            candidates=candidates,
+        )
+        labels = label_states(game, obs, label_sees, prev, keep_bonus, window)
+        label = labels.label.reshape(games, n)
+        live = ~game.done
+        f = obs.candidates.shape[-1]
+        shp = (games, n)
+        if wide:
+            assert inputs.wide is not None
+            out["wide"].append(inputs.wide.reshape(*shp, -1)[live])
+        out["game"].append(seed + np.flatnonzero(live))
+        for k, v in (
+            ("cand", inputs.cand.reshape(*shp, f, -1)),
+            ("cmask", inputs.cmask.reshape(*shp, f)),
+            ("cpos", inputs.cpos.reshape(*shp, f, 2)),
+            ("rot", inputs.rot.reshape(*shp, 2)),
+            ("dxyz", inputs.dxyz.reshape(*shp, 3)),
+            ("nbr", obs.neighbours.astype(np.int16)),
+            ("nmask", obs.neighbour_mask),
+            ("label", label.astype(np.int8)),
+            ("gap", np.minimum(labels.gap, GAP_NONE).reshape(*shp, f).astype(np.float16)),
+            ("arc", labels.arc.reshape(shp)),
+        ):
+            out[k].append(v[live])
+
+    def decided(game: Game, targets: np.ndarray) -> None:
+        nonlocal prev
+        prev = targets
+
+    run(game, policy, replan_every, on_state=record, on_decision=decided)
     data = {k: np.concatenate(v) for k, v in out.items()}
     if max_states is not None and len(data["label"]) > max_states:
         keep = np.random.default_rng(seed).choice(len(data["label"]), max_states, replace=False)

@@ -58,6 +58,7 @@ from perimeter_defense.learn.features import (
 from perimeter_defense.policies.expert import expert_assignment
 from perimeter_defense.policies.registry import make_policy
 from perimeter_defense.sim.game import Game
+from perimeter_defense.sim.loop import run
 from perimeter_defense.sim.payoffs import payoff_matrix
 from perimeter_defense.sim.perception import observe, perceived
 from perimeter_defense.sim.rules import Rules
@@ -247,10 +248,9 @@ def _rollout_states(config: DatagenConfig, index: int):
         sc = sample_scenario(config.team_size, seed=seed, games=batch, config=config.rules.scenario)
         game = Game(sc, game_config, config.rules.perception)
         policy.reset(game, np.random.default_rng(seed))
-        since, replan = 0, True
-        targets = np.full(game.defender_alive.shape, -1, dtype=np.int64)
-        opponents = None
-        while not game.done.all() and collected < want:
+
+        def record(game: Game, targets: np.ndarray) -> None:
+            nonlocal collected
             if int(game.steps.max()) % config.record_every == 0:
                 keep = ~game.done & game.defender_alive.any(axis=1)
                 k = np.flatnonzero(keep)[: want - collected]
@@ -264,12 +264,14 @@ def _rollout_states(config: DatagenConfig, index: int):
                         )
                     )
                     collected += k.size
-            if replan or since >= config.replan_every:
-                targets = policy.act(game)
-                opponents = game.intruder_opponents(targets)
-                since = 0
-            replan = bool(game.step(targets, opponents).any())
-            since += 1
+
+        run(
+            game,
+            policy,
+            config.replan_every,
+            on_state=record,
+            until=lambda game: collected >= want,
+        )
         seed += batch
     d, a, da, aa = (np.concatenate([s[i] for s in states]) for i in range(4))
     return d, a, da, aa, float(sc.radius)

@@ -8,6 +8,7 @@ import numpy as np
 
 from perimeter_defense.policies.base import Policy
 from perimeter_defense.sim.game import Game, GameConfig, GameResult, Snapshot, apply_overrides
+from perimeter_defense.sim.loop import run
 from perimeter_defense.sim.perception import PerceptionConfig
 from perimeter_defense.sim.scenarios import Scenario
 
@@ -47,25 +48,24 @@ def play(
         from tqdm import tqdm
 
         bar = tqdm(total=round(game.t_max, 2), unit="s", desc=f"{policy.name}", leave=False)
-    targets = np.full(game.defender_alive.shape, -1, dtype=np.int64)
-    opponents = None
-    replan = True
-    since = 0
-    while not game.done.all():
-        if replan or since >= config.replan_every:
-            targets = policy.act(game)
-            opponents = game.intruder_opponents(targets)
-            since = 0
-            if on_decision is not None:
-                on_decision(game, targets)
-        if record and int(game.steps[0]) % record_every == 0:
+
+    def keep(game: Game, targets: np.ndarray) -> None:
+        if int(game.steps[0]) % record_every == 0:
             history.append(game.snapshot(targets))
-        event = game.step(targets, opponents)
-        since += 1
-        replan = bool(event.any())
-        if bar is not None:
-            bar.n = round(float(game.time.max()), 2)
-            bar.refresh()
+
+    def show(game: Game) -> None:
+        assert bar is not None
+        bar.n = round(float(game.time.max()), 2)
+        bar.refresh()
+
+    targets = run(
+        game,
+        policy,
+        config.replan_every,
+        on_decision=on_decision,
+        on_step=keep if record else None,
+        on_moved=show if bar is not None else None,
+    )
     if bar is not None:
         bar.close()
     if record:
