@@ -451,44 +451,43 @@ def _linears(block: nn.Module) -> tuple[nn.Linear, nn.Linear]:
 
 
 @numba.njit(cache=True)
-def _match_triples(cpos, cmask, src, dst, sigma):  # pragma: no cover - compiled
-    # the (edge, a, b) triples of CoordinationNetwork._matches, in its (row-major) order:
-    # receiver slot a and sender slot b within 6 sigma; returned as the edge, the flat
-    # receiver and sender rows (node * F + slot) and the kernel weight
+def _walk_triples(cpos, cmask, src, dst, sigma, pe, slot, srow, ph):  # pragma: no cover
+    # visit the (edge, a, b) triples with receiver slot a and sender slot b within 6 sigma, in
+    # row-major order; store them where the arrays have room; return how many there are
     f = cmask.shape[1]
     cut2 = np.float32((6.0 * sigma) ** 2)
-    total = 0
-    for e in range(src.shape[0]):
-        s, d = src[e], dst[e]
-        for a in range(f):
-            if cmask[d, a]:
-                for b in range(f):
-                    if cmask[s, b]:
-                        dx = cpos[d, a, 0] - cpos[s, b, 0]
-                        dy = cpos[d, a, 1] - cpos[s, b, 1]
-                        if dx * dx + dy * dy < cut2:
-                            total += 1
-    pe = np.empty(total, np.int64)
-    slot = np.empty(total, np.int64)
-    srow = np.empty(total, np.int64)
-    ph = np.empty(total, np.float32)
     two_s2 = np.float32(2.0 * sigma**2)
     k = 0
     for e in range(src.shape[0]):
         s, d = src[e], dst[e]
         for a in range(f):
-            if cmask[d, a]:
-                for b in range(f):
-                    if cmask[s, b]:
-                        dx = cpos[d, a, 0] - cpos[s, b, 0]
-                        dy = cpos[d, a, 1] - cpos[s, b, 1]
-                        d2 = dx * dx + dy * dy
-                        if d2 < cut2:
-                            pe[k] = e
-                            slot[k] = d * f + a
-                            srow[k] = s * f + b
-                            ph[k] = np.float32(math.exp(-d2 / two_s2))
-                            k += 1
+            if not cmask[d, a]:
+                continue
+            for b in range(f):
+                if not cmask[s, b]:
+                    continue
+                dx = cpos[d, a, 0] - cpos[s, b, 0]
+                dy = cpos[d, a, 1] - cpos[s, b, 1]
+                d2 = dx * dx + dy * dy
+                if d2 < cut2:
+                    if k < pe.shape[0]:
+                        pe[k] = e
+                        slot[k] = d * f + a
+                        srow[k] = s * f + b
+                        ph[k] = np.float32(math.exp(-d2 / two_s2))
+                    k += 1
+    return k
+
+
+def _match_triples(cpos, cmask, src, dst, sigma):
+    """The (edge, a, b) triples of ``CoordinationNetwork._matches`` in its (row-major) order,
+    as the edge, the flat receiver and sender rows (``node * F + slot``) and the kernel weight:
+    one compiled pass to count them, one to fill them."""
+    none = np.empty(0, np.int64)
+    total = _walk_triples(cpos, cmask, src, dst, sigma, none, none, none, np.empty(0, np.float32))
+    pe, slot, srow = (np.empty(total, np.int64) for _ in range(3))
+    ph = np.empty(total, np.float32)
+    _walk_triples(cpos, cmask, src, dst, sigma, pe, slot, srow, ph)
     return pe, slot, srow, ph
 
 
