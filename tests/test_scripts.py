@@ -28,6 +28,7 @@ def test_every_script_has_a_smoke_test():
         "docs_figures.py",
         "duplicate_pursuit_study.py",
         "information_ceiling.py",
+        "large_game.py",
         "local_reference_study.py",  # its smoke test: tests/test_local_matching.py
         "paper_units_study.py",
         "scale_study.py",
@@ -265,3 +266,15 @@ def test_urgent_threats_study_plays_each_policy_on_the_same_game(monkeypatch, ca
     )
     rows = [line for line in capsys.readouterr().out.splitlines() if line.startswith("| ")]
     assert rows[0].startswith("| policy | intruded |") and len(rows) == 3  # header, 2 policies
+
+
+def test_large_game_plays_one_whole_game_and_writes_its_totals(monkeypatch, capsys, tmp_path):
+    out = tmp_path / "game.json"
+    _run(
+        monkeypatch,
+        "large_game.py",
+        *("--policy", "greedy", "--size", "6", "--every", "50", "--json", str(out)),
+    )
+    data = json.loads(out.read_text())
+    assert data["captures"] + data["intrusions"] + data["intruders_left"] == 6
+    assert data["progress"] and "whole game: policy greedy" in capsys.readouterr().out
