@@ -169,10 +169,20 @@ class CoordinationNetwork(nn.Module):
         """Defender-level summary of its candidates (masked max and mean), plus the defender
         state where there is one, ``(T, h)``."""
         mf = mask.unsqueeze(-1).to(z.dtype)
-        zmax = z.masked_fill(~mask.unsqueeze(-1), -1e4).amax(1)
-        zmax = torch.where(mask.any(1, keepdim=True), zmax, torch.zeros_like(zmax))
-        zmean = (z * mf).sum(1) / mf.sum(1).clamp_min(1.0)
-        out = self.pool(torch.cat([zmax, zmean], -1))
+        return self._summary(z * mf, *_summary_masks(mask, mf), state)
+
+    def _summary(
+        self,
+        z: torch.Tensor,
+        hidden: torch.Tensor,
+        has_any: torch.Tensor,
+        count: torch.Tensor,
+        state: torch.Tensor | None,
+    ) -> torch.Tensor:
+        """:meth:`_context` of candidates ``z`` already zero outside the mask, the masks of
+        :func:`_summary_masks` given (so that a caller can make them once)."""
+        zmax = torch.where(has_any, z.masked_fill(hidden, -1e4).amax(1), 0.0)
+        out = self.pool(torch.cat([zmax, z.sum(1) / count], -1))
         return out if state is None else out + state
 
     def _defender_state(
@@ -341,16 +351,8 @@ class CoordinationNetwork(nn.Module):
         geo = self._edge_geometry(rot, dxyz, src, dst)
         state, z = self._defender_state(z, cmask, wide, geo, src, dst, fused=True)
         # _context with its masks made once: z is zero outside the mask here
-        hidden = ~cmask.unsqueeze(-1)
-        has_any = cmask.any(1, keepdim=True)
-        share = 1.0 / mf.sum(1).clamp_min(1.0)
-
-        def context(z: torch.Tensor) -> torch.Tensor:
-            zmax = torch.where(has_any, z.masked_fill(hidden, -1e4).amax(1), 0.0)
-            out = self.pool(torch.cat([zmax, z.sum(1) * share], -1))
-            return out if state is None else out + state
-
-        ctx = context(z)
+        masks = _summary_masks(cmask, mf)
+        ctx = self._summary(z, *masks, state)
         logits = self._logits(z, ctx, cmask)
         if not cfg.use_messages or cfg.rounds == 0:
             return logits
@@ -403,7 +405,7 @@ class CoordinationNetwork(nn.Module):
             step = _linears(self.update[r])[1](pre.relu_())
             step *= mf
             z = z + step
-            ctx = context(z)
+            ctx = self._summary(z, *masks, state)
             logits = self._logits(z, ctx, cmask)
         return logits
 
@@ -441,6 +443,14 @@ class CoordinationNetwork(nn.Module):
                 out.append(tuple(x.detach().clone().contiguous() for x in pieces))
         object.__setattr__(self, "_round_cache", (key, out))
         return out
+
+
+def _summary_masks(
+    mask: torch.Tensor, mf: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """What the masked max and mean of the candidates need: the slots left out ``(T, F, 1)``,
+    whether a defender has any ``(T, 1)`` and how many it has, at least one ``(T, 1)``."""
+    return ~mask.unsqueeze(-1), mask.any(1, keepdim=True), mf.sum(1).clamp_min(1.0)
 
 
 def _linears(block: nn.Module) -> tuple[nn.Linear, nn.Linear]:
