@@ -28,12 +28,10 @@ All tensors are per defender or per edge (edges of the symmetrised communication
 
 from __future__ import annotations
 
-import math
 import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-import numba
 import numpy as np
 import torch
 from torch import nn
@@ -49,6 +47,7 @@ from perimeter_defense.learn.coordination_inputs import (
     edges_from_neighbours,
     label_states,
 )
+from perimeter_defense.learn.coordination_kernels import edge_pool, match_triples
 from perimeter_defense.learn.models import MAX_CANDIDATES, MAX_HOPS, MAX_WIDTH
 from perimeter_defense.learn.paths import default_checkpoint
 from perimeter_defense.learn.wide_view import WIDE_CHANNELS
@@ -357,7 +356,7 @@ class CoordinationNetwork(nn.Module):
         if not cfg.use_messages or cfg.rounds == 0:
             return logits
         # the matched triples of _matches, found by one compiled pass over the edges
-        pe_np, slot_np, srow_np, ph_np = _match_triples(
+        pe_np, slot_np, srow_np, ph_np = match_triples(
             np.ascontiguousarray(cpos.numpy()),
             np.ascontiguousarray(cmask.numpy()),
             np.ascontiguousarray(src.numpy()),
@@ -385,7 +384,7 @@ class CoordinationNetwork(nn.Module):
             g = torch.addmm(edge_bias, geo, edge_geo)  # (E, h)
             # sum_P ph * edge2(hidden) = edge2.weight @ (sum_P ph * hidden) + bias * count
             pooled = torch.zeros(t * f, a.shape[-1], dtype=a.dtype)
-            _edge_pool(
+            edge_pool(
                 a.numpy(),
                 edge_ph.numpy(),
                 g.numpy(),
@@ -458,61 +457,6 @@ def _linears(block: nn.Module) -> tuple[nn.Linear, nn.Linear]:
     first, _, second = list(block.children())
     assert isinstance(first, nn.Linear) and isinstance(second, nn.Linear)
     return first, second
-
-
-@numba.njit(cache=True)
-def _walk_triples(cpos, cmask, src, dst, sigma, pe, slot, srow, ph):  # pragma: no cover
-    # visit the (edge, a, b) triples with receiver slot a and sender slot b within 6 sigma, in
-    # row-major order; store them where the arrays have room; return how many there are
-    f = cmask.shape[1]
-    cut2 = np.float32((6.0 * sigma) ** 2)
-    two_s2 = np.float32(2.0 * sigma**2)
-    k = 0
-    for e in range(src.shape[0]):
-        s, d = src[e], dst[e]
-        for a in range(f):
-            if not cmask[d, a]:
-                continue
-            for b in range(f):
-                if not cmask[s, b]:
-                    continue
-                dx = cpos[d, a, 0] - cpos[s, b, 0]
-                dy = cpos[d, a, 1] - cpos[s, b, 1]
-                d2 = dx * dx + dy * dy
-                if d2 < cut2:
-                    if k < pe.shape[0]:
-                        pe[k] = e
-                        slot[k] = d * f + a
-                        srow[k] = s * f + b
-                        ph[k] = np.float32(math.exp(-d2 / two_s2))
-                    k += 1
-    return k
-
-
-def _match_triples(cpos, cmask, src, dst, sigma):
-    """The (edge, a, b) triples of ``CoordinationNetwork._matches`` in its (row-major) order,
-    as the edge, the flat receiver and sender rows (``node * F + slot``) and the kernel weight:
-    one compiled pass to count them, one to fill them."""
-    none = np.empty(0, np.int64)
-    total = _walk_triples(cpos, cmask, src, dst, sigma, none, none, none, np.empty(0, np.float32))
-    pe, slot, srow = (np.empty(total, np.int64) for _ in range(3))
-    ph = np.empty(total, np.float32)
-    _walk_triples(cpos, cmask, src, dst, sigma, pe, slot, srow, ph)
-    return pe, slot, srow, ph
-
-
-@numba.njit(cache=True)
-def _edge_pool(a, bias, g, ph, srow, pe, slot, out):  # pragma: no cover - compiled
-    # out[slot[p]] += ph[p] * relu(ph[p] * (a[srow[p]] + bias) + g[pe[p]]), fused over the
-    # P triples so that no (P, h) array is formed
-    h = a.shape[1]
-    for p in range(ph.shape[0]):
-        q = ph[p]
-        s, e, o = srow[p], pe[p], slot[p]
-        for k in range(h):
-            v = q * (a[s, k] + bias[k]) + g[e, k]
-            if v > 0.0:
-                out[o, k] += q * v
 
 
 def save_coord(model: CoordinationNetwork, path: str | os.PathLike, **meta) -> None:
