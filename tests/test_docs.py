@@ -116,7 +116,7 @@ def test_cited_files_exist():
 
 
 def test_cited_python_file_names_exist():
-    """A bare ``name.py`` (``io.py``, ``env_torchrl.py``) names a file of the repository."""
+    """A bare ``name.py`` (``io.py``, ``torchrl_batched.py``) names a file of the repository."""
     names = {
         path.name
         for folder in ("src", "scripts", "tests", "examples", "docs")

@@ -5,8 +5,8 @@
 - :func:`batched_env`: ``B`` games stepped together on NumPy arrays, with partial resets
   (:mod:`perimeter_defense.env.batched`).
 - :func:`torchrl_env`: the batched env as a TorchRL ``EnvBase`` with batch size ``[B]``
-  (:mod:`perimeter_defense.env_torchrl`, imported only when called: this package stays free
-  of PyTorch).
+  (:mod:`perimeter_defense.env.torchrl_batched`, imported only when called: the rest of this
+  package stays free of PyTorch).
 - :mod:`perimeter_defense.env.benchmarl`: the BenchMARL task (imported on demand, with the
   ``benchmarl`` extra).
 
@@ -44,18 +44,18 @@ def __getattr__(name: str) -> Any:
 
 
 def torchrl_env(num_envs: int = 64, **options: Any) -> Any:
-    """A TorchRL ``EnvBase`` of ``num_envs`` games (``env_torchrl.PerimeterDefenseTorchRLEnv``).
+    """A TorchRL ``EnvBase`` of ``num_envs`` games (``torchrl_batched.PerimeterDefenseTorchRLEnv``).
 
     Needs the ``rl`` extra (``pip install -e ".[rl]"``); keyword arguments as
     :func:`parallel_env` plus ``device`` and ``seed``.
     """
     try:
-        module = importlib.import_module("perimeter_defense.env_torchrl")
+        from perimeter_defense.env.torchrl_batched import PerimeterDefenseTorchRLEnv
     except ModuleNotFoundError as exc:
         if exc.name is None or exc.name.split(".")[0] not in ("torch", "torchrl", "tensordict"):
             raise
         raise MissingExtraError("torchrl_env", exc.name.split(".")[0], "rl") from None
-    return module.PerimeterDefenseTorchRLEnv(num_envs=num_envs, **options)
+    return PerimeterDefenseTorchRLEnv(num_envs=num_envs, **options)
 
 
 __all__ = [

@@ -35,7 +35,6 @@ PyTorch, and the TorchRL environment is loaded when BenchMARL builds it.
 
 from __future__ import annotations
 
-import importlib
 import math
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, fields
@@ -113,10 +112,10 @@ class PerimeterDefenseClass(TaskClass):
     ) -> Callable[[], Any]:
         options = _env_options(self.config)
         options["action_type"] = "continuous" if continuous_actions else "discrete"
-        module = importlib.import_module("perimeter_defense.env_torchrl")
+        from perimeter_defense.env.torchrl_batched import PerimeterDefenseTorchRLEnv
 
         def make() -> Any:
-            return module.PerimeterDefenseTorchRLEnv(
+            return PerimeterDefenseTorchRLEnv(
                 num_envs=num_envs,
                 device=device,
                 seed=seed,

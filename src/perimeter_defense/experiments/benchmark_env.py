@@ -70,7 +70,7 @@ class _TorchRL:
     """``torchrl_env`` (``B = 64``): ``rand_action`` then ``step_and_maybe_reset``."""
 
     def __init__(self) -> None:
-        from perimeter_defense.env_torchrl import PerimeterDefenseTorchRLEnv
+        from perimeter_defense.env.torchrl_batched import PerimeterDefenseTorchRLEnv
 
         self.env = PerimeterDefenseTorchRLEnv(num_envs=GAMES, n_defenders=N, seed=0)
         self.td = self.env.reset()
