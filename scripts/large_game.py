@@ -19,8 +19,9 @@ import numpy as np
 
 from perimeter_defense.experiments.evaluation import warm_up
 from perimeter_defense.policies.registry import make_policy, policy_spec
-from perimeter_defense.sim.game import CAPTURED, INTRUDED, Game, GameConfig
+from perimeter_defense.sim.game import Game, GameConfig
 from perimeter_defense.sim.loop import run
+from perimeter_defense.sim.outcome import CAPTURED, INTRUDED
 from perimeter_defense.sim.scenarios import sample_scenario
 
 

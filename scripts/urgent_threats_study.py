@@ -18,7 +18,8 @@ import argparse
 import numpy as np
 
 from perimeter_defense.policies.registry import make_policy
-from perimeter_defense.sim.game import INTRUDED, Game
+from perimeter_defense.sim.game import Game
+from perimeter_defense.sim.outcome import INTRUDED
 from perimeter_defense.sim.scenarios import sample_scenario
 
 

@@ -210,7 +210,7 @@ def test_a_huge_trajectory_is_announced_with_its_size(capsys, monkeypatch, tmp_p
     def refuse(*args, **kwargs):
         raise PerimeterDefenseError("stop before playing")
 
-    monkeypatch.setattr("perimeter_defense.experiments.trajectory.play_recorded", refuse)
+    monkeypatch.setattr("perimeter_defense.experiments.recording.play_recorded", refuse)
     target = tmp_path / "t.npz"
     code, _, err = run(capsys, "simulate", "--t-max", "19999", "--trajectory", str(target))
     assert code == 2 and "a trajectory of 1.66 GB before compression" in err.splitlines()[0]

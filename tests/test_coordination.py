@@ -10,10 +10,10 @@ torch = pytest.importorskip("torch")
 from perimeter_defense.learn.coordination import (  # noqa: E402
     CoordConfig,
     CoordinationNetwork,
-    CoordinationPolicy,
     coord_inputs,
     save_coord,
 )
+from perimeter_defense.learn.coordination_policy import CoordinationPolicy  # noqa: E402
 from perimeter_defense.learn.dagger import collect, train_model  # noqa: E402
 from perimeter_defense.policies.expert import ExpertPolicy  # noqa: E402
 from perimeter_defense.policies.registry import make_policy  # noqa: E402

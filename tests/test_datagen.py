@@ -6,16 +6,9 @@ import pytest
 
 from perimeter_defense.cli import main
 from perimeter_defense.errors import PerimeterDefenseError
-from perimeter_defense.learn.datagen import (
-    MANIFEST,
-    DatagenConfig,
-    generate,
-    load_split,
-    make_shard,
-    read_manifest,
-    summary_lines,
-)
+from perimeter_defense.learn.datagen import DatagenConfig, generate, make_shard, summary_lines
 from perimeter_defense.learn.features import LABELLED
+from perimeter_defense.learn.shards import MANIFEST, load_split, read_manifest
 
 
 def _digests(folder):
@@ -215,7 +208,7 @@ def test_a_team_too_large_to_label_is_refused_before_any_work():
 
 
 def test_a_shard_holds_exactly_the_members_the_reader_accepts(tmp_path):
-    from perimeter_defense.learn.datagen import SHARD_MEMBERS
+    from perimeter_defense.learn.shards import SHARD_MEMBERS
 
     generate(DatagenConfig(samples=10, shard_size=10, team_size=3), tmp_path)
     (shard,) = tmp_path.glob("*.npz")

@@ -594,7 +594,7 @@ def test_a_checkpoint_zip_bomb_is_refused_before_torch_reads_it(tmp_path):
 
 @pytest.fixture(scope="module")
 def trajectory_arrays(tmp_path_factory):
-    from perimeter_defense.experiments.trajectory import play_recorded
+    from perimeter_defense.experiments.recording import play_recorded
     from perimeter_defense.policies.registry import make_policy
 
     path = tmp_path_factory.mktemp("replay") / "game.npz"

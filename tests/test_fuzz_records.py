@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from perimeter_defense.cli import build_parser
 from perimeter_defense.cli.config import config_defaults
 from perimeter_defense.errors import PerimeterDefenseError
-from perimeter_defense.learn.datagen import check_complete, read_manifest
+from perimeter_defense.learn.shards import check_complete, read_manifest
 
 JSON_LEAVES = (
     st.none()

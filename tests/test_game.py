@@ -16,7 +16,8 @@ from perimeter_defense import (
     sample_scenario,
 )
 from perimeter_defense.policies.expert import matching_score
-from perimeter_defense.sim.game import CAPTURED, INTRUDED, Game
+from perimeter_defense.sim.game import Game
+from perimeter_defense.sim.outcome import CAPTURED, INTRUDED
 
 
 def predicted_captures(scenario: Scenario) -> np.ndarray:

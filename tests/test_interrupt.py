@@ -32,7 +32,8 @@ import torch
 from perimeter_defense.cli import main
 from perimeter_defense.experiments import evaluation as ev
 from perimeter_defense.experiments import results
-from perimeter_defense.learn.datagen import MANIFEST, DatagenConfig, generate
+from perimeter_defense.learn.datagen import DatagenConfig, generate
+from perimeter_defense.learn.shards import MANIFEST
 from perimeter_defense.learn.training import TrainConfig, train
 
 KILLS = 3

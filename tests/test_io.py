@@ -164,7 +164,7 @@ def test_inputs_over_their_size_limit_are_refused(tmp_path):
 
 
 def test_messages_are_bounded():
-    from perimeter_defense.cli.options import user_message
+    from perimeter_defense.cli.arguments import user_message
 
     assert len(user_message("bad value '" + "y" * 5000 + "' " + "z " * 1000)) <= 600
 

@@ -15,7 +15,7 @@ from perimeter_defense.errors import PerimeterDefenseError
 from perimeter_defense.policies.baselines import RandomPolicy
 from perimeter_defense.policies.expert import ExpertPolicy
 from perimeter_defense.policies.rollout import play
-from perimeter_defense.sim.game import Snapshot
+from perimeter_defense.sim.outcome import Snapshot
 from perimeter_defense.sim.scenarios import sample_scenario
 
 

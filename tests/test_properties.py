@@ -20,8 +20,8 @@ from perimeter_defense import (
     sample_scenario,
     solve_pairs,
 )
-from perimeter_defense.sim.game import CAPTURED, INTRUDED, UNRESOLVED
 from perimeter_defense.sim.geometry import wrap_angle
+from perimeter_defense.sim.outcome import CAPTURED, INTRUDED, UNRESOLVED
 
 # derandomized: the same examples on every run, so `make test` cannot turn flaky
 FAST = settings(

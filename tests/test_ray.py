@@ -9,7 +9,8 @@ import pytest
 
 from perimeter_defense.experiments import evaluation as ev
 from perimeter_defense.experiments import results
-from perimeter_defense.learn.datagen import MANIFEST, DatagenConfig, generate
+from perimeter_defense.learn.datagen import DatagenConfig, generate
+from perimeter_defense.learn.shards import MANIFEST
 
 ray = pytest.importorskip(
     "ray", reason="Ray is an optional extra: pip install 'perimeter-defense[ray]'"

@@ -18,13 +18,8 @@ pytest.importorskip("torch")
 
 from perimeter_defense import cli  # noqa: E402
 from perimeter_defense.errors import PerimeterDefenseError  # noqa: E402
-from perimeter_defense.learn.datagen import (  # noqa: E402
-    MANIFEST,
-    DatagenConfig,
-    generate,
-    load_split,
-    read_manifest,
-)
+from perimeter_defense.learn.datagen import DatagenConfig, generate  # noqa: E402
+from perimeter_defense.learn.shards import MANIFEST, load_split, read_manifest  # noqa: E402
 from perimeter_defense.learn.training import TrainConfig, train  # noqa: E402
 
 SHARD = "initial-n4-00000.npz"

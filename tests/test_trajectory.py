@@ -11,10 +11,10 @@ import pytest
 from perimeter_defense import plotting
 from perimeter_defense.cli import main
 from perimeter_defense.errors import PerimeterDefenseError
-from perimeter_defense.experiments.trajectory import play_recorded
+from perimeter_defense.experiments.recording import play_recorded
 from perimeter_defense.policies.registry import make_policy
 from perimeter_defense.policies.rollout import play
-from perimeter_defense.sim.game import CAPTURED, INTRUDED
+from perimeter_defense.sim.outcome import CAPTURED, INTRUDED
 from perimeter_defense.sim.scenarios import sample_scenario
 from perimeter_defense.sim.trajectory import load_trajectory
 

@@ -13,7 +13,7 @@ from PIL import Image
 from perimeter_defense import plotting
 from perimeter_defense.cli import main
 from perimeter_defense.errors import PerimeterDefenseError
-from perimeter_defense.experiments.trajectory import play_recorded
+from perimeter_defense.experiments.recording import play_recorded
 from perimeter_defense.plotting.animation import _top_view_axes, _TopView
 from perimeter_defense.plotting.style import _new_figure
 from perimeter_defense.policies.registry import make_policy

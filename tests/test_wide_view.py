@@ -183,7 +183,7 @@ def test_bad_recipe_options_are_refused(field, value):
 
 
 def test_a_tiny_wide_run_trains_and_plays(tmp_path):
-    from perimeter_defense.learn.coordination import CoordinationPolicy
+    from perimeter_defense.learn.coordination_policy import CoordinationPolicy
     from perimeter_defense.learn.dagger import run_dagger
 
     config = replace(

@@ -94,7 +94,8 @@ if TYPE_CHECKING:
         register_policy,
     )
     from perimeter_defense.policies.rollout import play
-    from perimeter_defense.sim.game import Game, GameConfig, GameResult
+    from perimeter_defense.sim.game import Game, GameConfig
+    from perimeter_defense.sim.outcome import GameResult
     from perimeter_defense.sim.payoffs import breaching_azimuths, payoff_matrix
     from perimeter_defense.sim.perception import Observation, PerceptionConfig, observe
     from perimeter_defense.sim.rules import Rules

@@ -2,7 +2,7 @@
 
 Every subcommand is a pair ``add_<name>(subparsers)`` / ``run_<name>(args)``, one module per
 group of commands (``simulate``, ``experiments``, ``learning``), listed in :data:`COMMANDS`;
-shared option groups live in :mod:`~perimeter_defense.cli.options`. A
+shared option groups live in :mod:`~perimeter_defense.cli.arguments`. A
 :class:`PerimeterDefenseError` (bad input) becomes a one-line message on stderr and exit
 code 2; no traceback is shown for a user mistake.
 """
@@ -17,6 +17,13 @@ import sys
 from collections.abc import Callable, Sequence
 from typing import Any, NoReturn
 
+from perimeter_defense.cli.arguments import (
+    check_output_folder,
+    check_output_suffix,
+    explicit_dests,
+    suggest_option,
+    user_message,
+)
 from perimeter_defense.cli.config import config_defaults, find_config
 from perimeter_defense.cli.experiments import (
     add_benchmark,
@@ -35,13 +42,6 @@ from perimeter_defense.cli.learning import (
     run_dagger,
     run_generate,
     run_train,
-)
-from perimeter_defense.cli.options import (
-    check_output_folder,
-    check_output_suffix,
-    explicit_dests,
-    suggest_option,
-    user_message,
 )
 from perimeter_defense.cli.simulate import add_simulate, run_simulate
 from perimeter_defense.errors import PerimeterDefenseError

@@ -21,7 +21,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from perimeter_defense.cli.options import suggest_option
+from perimeter_defense.cli.arguments import suggest_option
 from perimeter_defense.errors import PerimeterDefenseError
 from perimeter_defense.io import DuplicateKeyError, read_input_text, shorten, unique_keys
 

@@ -7,7 +7,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from perimeter_defense.cli.options import (
+from perimeter_defense.cli.arguments import (
     add_execution_options,
     add_game_options,
     add_list_option,

@@ -6,7 +6,7 @@ import argparse
 import shlex
 import sys
 
-from perimeter_defense.cli.options import (
+from perimeter_defense.cli.arguments import (
     add_execution_options,
     add_overwrite_option,
     add_preset_option,

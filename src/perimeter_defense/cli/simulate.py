@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from perimeter_defense.cli.options import (
+from perimeter_defense.cli.arguments import (
     add_game_options,
     announce,
     build_rules,
@@ -228,7 +228,7 @@ def run_simulate(args: argparse.Namespace) -> int:
     _check_outputs(args)
     if args.replay is not None:
         return _replay(args)
-    from perimeter_defense.experiments.trajectory import play_recorded
+    from perimeter_defense.experiments.recording import play_recorded
     from perimeter_defense.policies.registry import policy_spec
     from perimeter_defense.policies.rollout import play
     from perimeter_defense.sim.scenarios import load_scenario, sample_scenario, save_scenario

@@ -43,15 +43,13 @@ from perimeter_defense.policies.base import Policy
 from perimeter_defense.policies.expert import ExpertPolicy
 from perimeter_defense.sim.bounds import check_batch_size
 from perimeter_defense.sim.game import (
-    CAPTURED,
-    INTRUDED,
     Game,
     GameConfig,
-    Snapshot,
     apply_overrides,
     row_mask,
 )
 from perimeter_defense.sim.geometry import wrap_angle
+from perimeter_defense.sim.outcome import CAPTURED, INTRUDED, Snapshot
 from perimeter_defense.sim.scenarios import Scenario, sample_scenario
 from perimeter_defense.sim.solver import solve_pairs
 

@@ -283,7 +283,7 @@ def _policy_options(cell: Cell) -> dict[str, Any]:
 
 
 def play_cell(cell: Cell, record: bool = False, record_every: int = 5):
-    """Play the game of ``cell``; returns the :class:`~perimeter_defense.sim.game.GameResult`."""
+    """Play the game of ``cell``; returns the :class:`~perimeter_defense.sim.outcome.GameResult`."""
 
     rules = cell.rules
     scenario = sample_scenario(

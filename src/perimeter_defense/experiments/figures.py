@@ -183,7 +183,7 @@ class TopView:
     """One panel of a top-view figure: the instant, the dome and what happened before."""
 
     snapshot: Any
-    """A :class:`~perimeter_defense.sim.game.Snapshot`."""
+    """A :class:`~perimeter_defense.sim.outcome.Snapshot`."""
     radius: float
     title: str
     events: list = field(default_factory=list)

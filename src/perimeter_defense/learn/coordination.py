@@ -21,7 +21,8 @@ hop, so ``rounds <= K`` keeps the decision inside the ``K``-hop neighbourhood):
 - each candidate's hidden state is updated from those matched messages (summed over
   neighbours with ``index_add_``), and new logits are read out.
 
-The last round's logits, plus a ``hold`` logit, give the decision: ``argmax``, no extra rules.
+The last round's logits, plus a ``hold`` logit, give the decision: ``argmax``, no extra rules
+(the policies ``gnn`` and ``mlp`` that take it are in :mod:`.coordination_policy`).
 All tensors are per defender or per edge (edges of the symmetrised communication graph, at most
 ``N_D^f`` kept neighbours per defender), so cost grows linearly with the team size.
 """
@@ -49,11 +50,8 @@ from perimeter_defense.learn.coordination_inputs import (
 )
 from perimeter_defense.learn.coordination_kernels import edge_pool, match_triples
 from perimeter_defense.learn.models import MAX_CANDIDATES, MAX_HOPS, MAX_WIDTH
-from perimeter_defense.learn.paths import default_checkpoint
 from perimeter_defense.learn.wide_view import WIDE_CHANNELS
-from perimeter_defense.policies.base import Policy
-from perimeter_defense.sim.game import Game
-from perimeter_defense.sim.perception import CANDIDATE_ORDERS, Observation
+from perimeter_defense.sim.perception import CANDIDATE_ORDERS
 
 CHECKPOINT_FORMAT = "perimeter-defense/coordination-v1"
 __all__ = [
@@ -61,8 +59,6 @@ __all__ = [
     "CoordConfig",
     "CoordInputs",
     "CoordinationNetwork",
-    "CoordinationPolicy",
-    "NoCommunicationPolicy",
     "coord_inputs",
     "edges_from_neighbours",
     "label_states",
@@ -496,134 +492,3 @@ def load_coord(path: str | os.PathLike) -> tuple[CoordinationNetwork, dict]:
 
 
 # --------------------------------------------------------------------------- policy
-class CoordinationPolicy(Policy):
-    """Each defender takes the argmax of the network's logits (a candidate or hold).
-
-    Args:
-        checkpoint: coordination checkpoint (default the shipped ``pretrained/gnn.pt``).
-        allow_hold: let the network's hold logit win (default False: a defender with candidates
-            pursues its best one; holding measured worse in closed loop, see the ablation
-            table in the documentation).
-        commit: keep a winning pursuit (ablation only; default False).
-        threads: PyTorch intra-op threads (None: leave PyTorch's setting).
-        decide_every: the network runs at most once every this many steps, its decision
-            rate (default: the game's ``replan_every``; 10 steps is 10 Hz at ``dt = 0.01``).
-            Asked again before that (after a capture or an intrusion), each defender takes
-            the argmax of its last logits over the candidates still alive: the network's
-            own ranking, no new message rounds.
-    """
-
-    name = "gnn"
-
-    def __init__(
-        self,
-        checkpoint: str | os.PathLike | None = None,
-        allow_hold: bool = False,
-        commit: bool = False,
-        threads: int | None = 1,
-        decide_every: int | None = None,
-    ) -> None:
-        if decide_every is not None and (
-            isinstance(decide_every, bool) or not isinstance(decide_every, int) or decide_every < 1
-        ):
-            raise PerimeterDefenseError(
-                f"decide_every must be an integer >= 1; got {decide_every!r}"
-            )
-        if threads is not None:
-            torch.set_num_threads(threads)
-        path = Path(checkpoint) if checkpoint is not None else default_checkpoint("gnn")
-        self.model, self.meta = load_coord(path)
-        self.checkpoint = path
-        self.allow_hold = allow_hold
-        self.commit = commit
-        self.decide_every = decide_every
-        self.previous: np.ndarray | None = None
-        self._last: tuple[np.ndarray, np.ndarray, int] | None = None
-
-    def reset(self, game: Game, rng: np.random.Generator) -> None:
-        super().reset(game, rng)
-        self.previous = None
-        self._last = None
-
-    def inputs(self, game: Game) -> tuple[CoordInputs, Observation]:
-        """The network's inputs on this game, as its checkpoint says to build them."""
-        cfg = self.model.config
-        return coord_inputs(
-            game,
-            self.previous,
-            cfg.n_candidates,
-            cfg.lengths,
-            cfg.breaching_feature,
-            cfg.wide,
-            cfg.candidates,
-        )
-
-    def logits(self, game: Game) -> tuple[np.ndarray, Observation, CoordInputs]:
-        inputs, obs = self.inputs(game)
-        out = self.model.decide(**inputs.torch())
-        return out.numpy(), obs, inputs
-
-    def forward_pass(self, game: Game):
-        """A call of the network alone on this game's inputs (for timing)."""
-        tensors = self.inputs(game)[0].torch()
-
-        def forward() -> None:
-            self.model.decide(**tensors)
-
-        return forward
-
-    def act(self, game: Game) -> np.ndarray:
-        if game.defenders.shape[1] == 0 or game.intruders.shape[1] == 0:
-            return np.full(game.defender_alive.shape, -1, dtype=np.int64)  # nothing to decide
-        now = int(game.steps.max())
-        every = self.decide_every or game.config.replan_every
-        if every > 1 and self._last is not None and now - self._last[2] < every:
-            stored, candidates, _ = self._last
-            b, n, f = candidates.shape
-            alive = (candidates >= 0) & game.intruder_alive[
-                np.arange(b)[:, None, None], np.maximum(candidates, 0)
-            ]
-            cmask = alive.reshape(b * n, f)
-            logits = stored.copy()  # the stored logits serve until the next decision
-            logits[:, :f][~cmask] = -np.inf
-        else:
-            stored, obs, inputs = self.logits(game)
-            candidates = obs.candidates
-            b, n, f = candidates.shape
-            cmask = inputs.cmask
-            if self.commit and self.previous is not None:
-                keep = (inputs.cand[..., 6] > 0) & (inputs.cand[..., 3] < 0)
-                stored[:, :f][keep] += 1e6
-            self._last = (stored, candidates, now)
-            logits = stored.copy()
-        if not self.allow_hold:
-            logits[cmask.any(-1), f] = -np.inf
-        choice = logits.argmax(-1).reshape(b, n)
-        slot = np.minimum(choice, f - 1)
-        targets = np.take_along_axis(candidates, slot[..., None], -1)[..., 0]
-        targets = np.where((choice < f) & game.defender_alive, targets, -1).astype(np.int64)
-        self.previous = targets
-        return targets
-
-
-class NoCommunicationPolicy(CoordinationPolicy):
-    """``mlp``: the same learned policy without communication (no message rounds), trained by
-    the same DAgger recipe (``perimeter-defense dagger --no-messages``)."""
-
-    name = "mlp"
-
-    def __init__(
-        self,
-        checkpoint: str | os.PathLike | None = None,
-        allow_hold: bool = False,
-        commit: bool = False,
-        threads: int | None = 1,
-        decide_every: int | None = None,
-    ) -> None:
-        if checkpoint is None:
-            checkpoint = default_checkpoint("mlp")
-        super().__init__(checkpoint, allow_hold, commit, threads, decide_every)
-        if self.model.config.use_messages:
-            raise PerimeterDefenseError(
-                f"checkpoint {str(self.checkpoint)!r} communicates; mlp needs --no-messages"
-            )

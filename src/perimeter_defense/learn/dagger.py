@@ -45,7 +45,6 @@ from perimeter_defense.io import (
 from perimeter_defense.learn.coordination import (
     CoordConfig,
     CoordinationNetwork,
-    CoordinationPolicy,
     coord_inputs,
     load_coord,
     save_coord,
@@ -55,6 +54,7 @@ from perimeter_defense.learn.coordination_inputs import (
     candidate_channels,
     label_states,
 )
+from perimeter_defense.learn.coordination_policy import CoordinationPolicy
 from perimeter_defense.learn.coordination_training import by_group, group_tag, train_model
 from perimeter_defense.learn.dagger_config import DaggerConfig
 from perimeter_defense.learn.dagger_manifest import MANIFEST_FILE, RunManifest

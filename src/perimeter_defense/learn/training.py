@@ -42,13 +42,6 @@ from perimeter_defense.io import (
     run_folder_lock,
 )
 from perimeter_defense.learn.checkpoint import CHECKPOINT_FORMAT, load_checkpoint, save_checkpoint
-from perimeter_defense.learn.datagen import (
-    MANIFEST,
-    check_complete,
-    check_folder,
-    load_split,
-    read_manifest,
-)
 from perimeter_defense.learn.features import (
     FeatureConfig,
     assemble_inputs,
@@ -56,6 +49,13 @@ from perimeter_defense.learn.features import (
     shift_from_neighbours,
 )
 from perimeter_defense.learn.models import MODEL_KINDS, DecisionNetwork, ModelConfig, build_model
+from perimeter_defense.learn.shards import (
+    MANIFEST,
+    check_complete,
+    check_folder,
+    load_split,
+    read_manifest,
+)
 from perimeter_defense.sim.bounds import MAX_SEED
 from perimeter_defense.sim.perception import PerceptionConfig
 

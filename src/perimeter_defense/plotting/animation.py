@@ -16,7 +16,7 @@ from perimeter_defense.io import atomic_path
 from perimeter_defense.plotting.events import Event, events_from_history
 from perimeter_defense.plotting.style import _check_snapshot, _extent, _new_figure
 from perimeter_defense.plotting.top_view import _top_view_axes, _TopView
-from perimeter_defense.sim.game import Snapshot
+from perimeter_defense.sim.outcome import Snapshot
 
 #: Largest number of frames an animation keeps; longer histories are subsampled.
 MAX_FRAMES = 200

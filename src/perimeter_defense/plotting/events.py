@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from perimeter_defense.errors import PerimeterDefenseError
-from perimeter_defense.sim.game import CAPTURED, INTRUDED, GameResult, Snapshot
+from perimeter_defense.sim.outcome import CAPTURED, INTRUDED, GameResult, Snapshot
 from perimeter_defense.sim.trajectory import Trajectory
 
 if TYPE_CHECKING:

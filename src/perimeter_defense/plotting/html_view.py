@@ -23,7 +23,7 @@ from perimeter_defense.plotting.style import (
     _extent,
     _plural,
 )
-from perimeter_defense.sim.game import Snapshot
+from perimeter_defense.sim.outcome import Snapshot
 
 #: Largest number of frames of the page's animation; longer histories are subsampled.
 VIEW_FRAMES = 150

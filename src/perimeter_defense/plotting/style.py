@@ -18,7 +18,7 @@ from matplotlib.figure import Figure
 
 from perimeter_defense.errors import PerimeterDefenseError
 from perimeter_defense.io import atomic_path
-from perimeter_defense.sim.game import Snapshot
+from perimeter_defense.sim.outcome import Snapshot
 
 PERIMETER_COLOR = "tab:green"
 

@@ -26,7 +26,7 @@ from perimeter_defense.plotting.style import (
     _new_figure,
     _plural,
 )
-from perimeter_defense.sim.game import Snapshot
+from perimeter_defense.sim.outcome import Snapshot
 
 if TYPE_CHECKING:
     pass

@@ -22,7 +22,7 @@ from perimeter_defense.plotting.style import (
     _new_figure,
 )
 from perimeter_defense.plotting.top_view import _legend_handles
-from perimeter_defense.sim.game import Snapshot
+from perimeter_defense.sim.outcome import Snapshot
 
 if TYPE_CHECKING:
     from mpl_toolkits.mplot3d import Axes3D

@@ -105,7 +105,7 @@ POLICIES: dict[str, PolicySpec | PolicyFactory | str] = {
         ComponentMatchingPolicy, replan_every=10, perception="component"
     ),
     "gnn": PolicySpec(
-        "perimeter_defense.learn.coordination:CoordinationPolicy",
+        "perimeter_defense.learn.coordination_policy:CoordinationPolicy",
         checkpoint="coordination",
         replan_every=10,
         perception="wide",
@@ -116,7 +116,7 @@ POLICIES: dict[str, PolicySpec | PolicyFactory | str] = {
         perception="nearest",
     ),
     "mlp": PolicySpec(
-        "perimeter_defense.learn.coordination:NoCommunicationPolicy",
+        "perimeter_defense.learn.coordination_policy:NoCommunicationPolicy",
         checkpoint="coordination",
         replan_every=10,
         perception="wide",

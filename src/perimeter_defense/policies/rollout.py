@@ -7,8 +7,9 @@ from collections.abc import Callable
 import numpy as np
 
 from perimeter_defense.policies.base import Policy
-from perimeter_defense.sim.game import Game, GameConfig, GameResult, Snapshot, apply_overrides
+from perimeter_defense.sim.game import Game, GameConfig, apply_overrides
 from perimeter_defense.sim.loop import run
+from perimeter_defense.sim.outcome import GameResult, Snapshot
 from perimeter_defense.sim.perception import PerceptionConfig
 from perimeter_defense.sim.scenarios import Scenario
 

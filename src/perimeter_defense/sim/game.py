@@ -7,7 +7,7 @@ vectorised over games and agents; only the rare capture events are resolved pair
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -17,6 +17,15 @@ from perimeter_defense.errors import PerimeterDefenseError, check_positive
 from perimeter_defense.io import shorten
 from perimeter_defense.sim.bounds import check_game_size
 from perimeter_defense.sim.geometry import dome_to_cartesian
+from perimeter_defense.sim.motion import move_on_dome, move_on_ground
+from perimeter_defense.sim.outcome import (
+    ACTIVE,
+    CAPTURED,
+    INTRUDED,
+    UNRESOLVED,
+    GameResult,
+    Snapshot,
+)
 from perimeter_defense.sim.payoffs import csr_argmin, lazy_argmin, negative_payoffs, solve_matrix
 from perimeter_defense.sim.perception import (
     Observation,
@@ -31,8 +40,6 @@ from perimeter_defense.sim.spatial import threat_argmin
 
 #: Intruder strategies (rules section 3).
 INTRUDER_STRATEGIES = ("matched", "threat", "radial")
-
-ACTIVE, CAPTURED, INTRUDED, UNRESOLVED = 0, 1, 2, 3
 
 #: The arrays of :class:`Game` with one row per game (its vehicles keep their own).
 ROW_STATE = (
@@ -99,69 +106,6 @@ class GameConfig:
     def speed_ratio(self) -> float:
         """nu = v_A / v_D."""
         return self.intruder_speed / self.defender_speed
-
-
-@dataclass
-class GameResult:
-    """Outcome of a batch of games.
-
-    Shapes:
-        captures, intrusions, unresolved, steps: ``(B,)`` int; time: ``(B,)`` float;
-        outcome: ``(B, M)`` (``CAPTURED``, ``INTRUDED`` or ``UNRESOLVED``);
-        captured_by: ``(B, M)`` defender index or ``-1``; final positions as in :class:`Game`.
-    """
-
-    captures: np.ndarray
-    intrusions: np.ndarray
-    unresolved: np.ndarray
-    steps: np.ndarray
-    time: np.ndarray
-    outcome: np.ndarray
-    captured_by: np.ndarray
-    defenders: np.ndarray
-    intruders: np.ndarray
-    radius: float
-    history: list[Snapshot] = field(default_factory=list)
-    tracking: dict[str, Any] = field(default_factory=dict)
-    """dynamics, max/mean tracking error (m) and dome violations (sim.quadrotor)."""
-
-    def summary(self) -> dict[str, object]:
-        """Totals over the batch and one entry per game, JSON-ready."""
-        per_game = [
-            {
-                "captures": int(self.captures[k]),
-                "intrusions": int(self.intrusions[k]),
-                "unresolved": int(self.unresolved[k]),
-                "steps": int(self.steps[k]),
-                "time": float(self.time[k]),
-            }
-            for k in range(len(self.captures))
-        ]
-        return {
-            "captures": int(self.captures.sum()),
-            "intrusions": int(self.intrusions.sum()),
-            "unresolved": int(self.unresolved.sum()),
-            "steps": int(self.steps.sum()),
-            "time": float(self.time.sum()),
-            **self.tracking,
-            "games": per_game,
-        }
-
-
-@dataclass
-class Snapshot:
-    """One recorded instant of game 0 of a batch, for pictures and animations."""
-
-    time: float
-    defenders: np.ndarray
-    intruders: np.ndarray
-    defender_alive: np.ndarray
-    intruder_alive: np.ndarray
-    breaching: np.ndarray
-    """``(M,)`` azimuth of each intruder's current breaching point (NaN when it has none)."""
-    defender_targets: np.ndarray
-    vehicles: np.ndarray | None = None
-    """``(N, 3)`` true positions of quadrotor defenders (None for point defenders)."""
 
 
 class Game:
@@ -511,7 +455,7 @@ class Game:
         )
         if self.vehicles is not None:  # quadrotors track the plan; captures use their positions
             self.vehicles.track(planned, self.defenders, self.defender_alive & active[:, None])
-        new_int, reached = _move_on_ground(
+        new_int, reached = move_on_ground(
             self.intruders, theta_a, self.radius, cfg.intruder_speed * cfg.dt
         )
         self.intruders = np.where(live[..., None], new_int, self.intruders)
@@ -621,51 +565,6 @@ def row_mask(which: object, batch: int, what: str = "reset mask") -> np.ndarray:
             f"got {shorten(repr(which))}"
         )
     return np.array(which, dtype=bool)
-
-
-def move_on_dome(defenders: np.ndarray, target_azimuth: np.ndarray, angle: float) -> np.ndarray:
-    """Rotate each defender by ``angle`` (radians of arc) toward the base point ``target_azimuth``.
-
-    Great-circle motion; a defender on the base circle stays on it because the great circle
-    through two base points is the base circle itself.
-
-    Shapes:
-        defenders ``(..., 2)``, target_azimuth ``(...)`` -> ``(..., 2)``.
-    """
-    d = dome_to_cartesian(defenders, 1.0)
-    t = np.nan_to_num(target_azimuth)
-    goal = np.stack([np.cos(t), np.sin(t), np.zeros_like(t)], axis=-1)
-    cos_omega = np.clip(np.sum(d * goal, axis=-1), -1.0, 1.0)
-    omega = np.arccos(cos_omega)
-    # tangent direction toward the goal; for an antipodal goal, go over the top of the dome
-    tangent = goal - cos_omega[..., None] * d
-    norm = np.linalg.norm(tangent, axis=-1, keepdims=True)
-    up = np.zeros_like(d)
-    up[..., 2] = 1.0
-    tangent = np.where(norm > 1e-12, tangent / np.maximum(norm, 1e-300), up)
-    step = np.minimum(angle, omega)[..., None]
-    new = np.cos(step) * d + np.sin(step) * tangent
-    new = np.where((omega <= angle)[..., None], goal, new)
-    new /= np.linalg.norm(new, axis=-1, keepdims=True)
-    psi = np.arctan2(new[..., 1], new[..., 0])
-    phi = np.arcsin(np.clip(new[..., 2], 0.0, 1.0))
-    return np.stack([psi, phi], axis=-1)
-
-
-def _move_on_ground(
-    intruders: np.ndarray, target_azimuth: np.ndarray, radius: float, distance: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """Move each intruder ``distance`` straight toward its breaching point.
-
-    Returns the new positions ``(..., 2)`` and ``(...)`` bool, breaching point reached.
-    """
-    goal = radius * np.stack([np.cos(target_azimuth), np.sin(target_azimuth)], axis=-1)
-    offset = goal - intruders
-    gap = np.linalg.norm(offset, axis=-1)
-    reached = gap <= distance
-    direction = offset / np.maximum(gap, 1e-300)[..., None]
-    new = np.where(reached[..., None], goal, intruders + distance * direction)
-    return new, reached
 
 
 def apply_overrides(config: GameConfig, overrides: dict[str, float]) -> GameConfig:

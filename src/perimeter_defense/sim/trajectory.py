@@ -4,7 +4,7 @@ A :class:`Recorder` attaches to a :class:`~perimeter_defense.sim.game.Game` and 
 of the chosen games before every step, the targets and breaching points that step used, and
 the final state. :meth:`Trajectory.save` writes an ``.npz`` (and optionally a long ``.csv``);
 :func:`load_trajectory` reads the ``.npz`` back, and :meth:`Trajectory.snapshots` turns one game
-into the :class:`~perimeter_defense.sim.game.Snapshot` list the pictures draw.
+into the :class:`~perimeter_defense.sim.outcome.Snapshot` list the pictures draw.
 
 The ``.npz`` schema (``G`` games recorded, ``T`` instants, ``N`` defenders, ``M`` intruders;
 instants after a game's end repeat its final state, ``length`` counts each game's own):
@@ -46,8 +46,9 @@ import numpy as np
 from perimeter_defense.errors import PerimeterDefenseError
 from perimeter_defense.io import DuplicateKeyError, atomic_path, read_npz, shorten, unique_keys
 from perimeter_defense.sim.bounds import MAX_AGENTS
-from perimeter_defense.sim.game import CAPTURED, INTRUDED, Game, GameResult, Snapshot
+from perimeter_defense.sim.game import Game
 from perimeter_defense.sim.geometry import dome_to_cartesian
+from perimeter_defense.sim.outcome import CAPTURED, INTRUDED, GameResult, Snapshot
 from perimeter_defense.sim.scenarios import MAX_RADIUS
 
 #: Arrays of a trajectory file, each with a leading games axis.

@@ -8,7 +8,8 @@ import numpy as np
 
 from perimeter_defense.policies.base import Policy
 from perimeter_defense.policies.rollout import play
-from perimeter_defense.sim.game import Game, GameConfig, GameResult
+from perimeter_defense.sim.game import Game, GameConfig
+from perimeter_defense.sim.outcome import GameResult
 from perimeter_defense.sim.perception import PerceptionConfig
 from perimeter_defense.sim.scenarios import Scenario
 from perimeter_defense.sim.trajectory import Recorder, Trajectory
