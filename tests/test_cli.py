@@ -436,7 +436,7 @@ def test_dagger_refuses_to_export_onto_a_file_of_its_own_run(capsys, tmp_path):
 
 def _dagger_record(tmp_path, **recipe):
     from perimeter_defense.cli import build_parser
-    from perimeter_defense.cli.learning import dagger_config
+    from perimeter_defense.cli.dagger import dagger_config
     from perimeter_defense.learn.dagger import RUN_FORMAT
 
     args = build_parser().parse_args(_dagger_argv(tmp_path))

@@ -166,7 +166,7 @@ def test_preset_reaches_the_recorded_games(tmp_path):
     args = cli.build_parser().parse_args(
         ["dagger", "--out", str(tmp_path), "--preset", "calibrated"]
     )
-    from perimeter_defense.cli.learning import dagger_config
+    from perimeter_defense.cli.dagger import dagger_config
 
     config = dagger_config(args)
     assert config.rules == Rules.from_options(preset="calibrated")
@@ -374,7 +374,7 @@ RECIPE = Path(dagger.__file__).parents[1] / "pretrained" / "gnn.toml"
 
 
 def _recipe_config(*extra: str) -> DaggerConfig:
-    from perimeter_defense.cli.learning import dagger_config
+    from perimeter_defense.cli.dagger import dagger_config
 
     argv = ["dagger", "--config", str(RECIPE), "--out", "unused", *extra]
     return dagger_config(cli._parse(cli.build_parser(), argv))

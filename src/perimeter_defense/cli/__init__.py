@@ -1,8 +1,8 @@
 """Command-line interface: parses arguments and calls library functions, nothing more.
 
 Every subcommand is a pair ``add_<name>(subparsers)`` / ``run_<name>(args)``, one module per
-group of commands (``simulate``, ``experiments``, ``learning``), listed in :data:`COMMANDS`;
-shared option groups live in :mod:`~perimeter_defense.cli.arguments`. A
+group of commands (``simulate``, ``experiments``, ``learning``, ``dagger``), listed in
+:data:`COMMANDS`; shared option groups live in :mod:`~perimeter_defense.cli.arguments`. A
 :class:`PerimeterDefenseError` (bad input) becomes a one-line message on stderr and exit
 code 2; no traceback is shown for a user mistake.
 """
@@ -25,6 +25,7 @@ from perimeter_defense.cli.arguments import (
     user_message,
 )
 from perimeter_defense.cli.config import config_defaults, find_config
+from perimeter_defense.cli.dagger import add_dagger, run_dagger
 from perimeter_defense.cli.experiments import (
     add_benchmark,
     add_demo,
@@ -35,14 +36,7 @@ from perimeter_defense.cli.experiments import (
     run_evaluate,
     run_reproduce,
 )
-from perimeter_defense.cli.learning import (
-    add_dagger,
-    add_generate,
-    add_train,
-    run_dagger,
-    run_generate,
-    run_train,
-)
+from perimeter_defense.cli.learning import add_generate, add_train, run_generate, run_train
 from perimeter_defense.cli.simulate import add_simulate, run_simulate
 from perimeter_defense.errors import PerimeterDefenseError
 from perimeter_defense.io import shorten
