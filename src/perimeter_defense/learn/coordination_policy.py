@@ -1,6 +1,7 @@
 """The learned coordination policies ``gnn`` and ``mlp``: each defender takes the argmax of
 :class:`~perimeter_defense.learn.coordination.CoordinationNetwork`'s logits over its candidates
-(or hold), at the network's decision rate. No hand-written rule decides.
+(or hold), at the network's decision rate, or a sample of their softmax kept for the game
+(``temperature``, :mod:`~perimeter_defense.policies.sampling`). No hand-written rule decides.
 """
 
 from __future__ import annotations
@@ -16,12 +17,14 @@ from perimeter_defense.learn.coordination import load_coord
 from perimeter_defense.learn.coordination_inputs import CoordInputs, coord_inputs
 from perimeter_defense.learn.paths import default_checkpoint
 from perimeter_defense.policies.base import Policy
+from perimeter_defense.policies.sampling import candidate_gumbel
 from perimeter_defense.sim.game import Game
 from perimeter_defense.sim.perception import Observation
 
 
 class CoordinationPolicy(Policy):
-    """Each defender takes the argmax of the network's logits (a candidate or hold).
+    """Each defender takes the argmax of the network's logits (a candidate or hold), or a
+    sample of their softmax.
 
     Args:
         checkpoint: coordination checkpoint (default the shipped ``pretrained/gnn.pt``).
@@ -35,6 +38,11 @@ class CoordinationPolicy(Policy):
             Asked again before that (after a capture or an intrusion), each defender takes
             the argmax of its last logits over the candidates still alive: the network's
             own ranking, no new message rounds.
+        temperature: 0 (default) takes the argmax; above 0, each defender takes a sample of
+            ``softmax(logits / temperature)`` drawn with its own noise for each intruder,
+            fixed for the game (:mod:`~perimeter_defense.policies.sampling`), so a decision
+            is kept while the logits hold and defenders that rank alike split between alike
+            intruders. Nothing is exchanged for it.
     """
 
     name = "gnn"
@@ -46,7 +54,16 @@ class CoordinationPolicy(Policy):
         commit: bool = False,
         threads: int | None = 1,
         decide_every: int | None = None,
+        temperature: float = 0.0,
     ) -> None:
+        if (
+            isinstance(temperature, bool)
+            or not isinstance(temperature, (int, float))
+            or not 0 <= temperature < float("inf")
+        ):
+            raise PerimeterDefenseError(
+                f"temperature must be a finite number >= 0; got {temperature!r}"
+            )
         if decide_every is not None and (
             isinstance(decide_every, bool) or not isinstance(decide_every, int) or decide_every < 1
         ):
@@ -61,6 +78,8 @@ class CoordinationPolicy(Policy):
         self.allow_hold = allow_hold
         self.commit = commit
         self.decide_every = decide_every
+        self.temperature = float(temperature)
+        self._noise_key = 0
         self.previous: np.ndarray | None = None
         self._last: tuple[np.ndarray, np.ndarray, int] | None = None
 
@@ -68,6 +87,8 @@ class CoordinationPolicy(Policy):
         super().reset(game, rng)
         self.previous = None
         self._last = None
+        if self.temperature > 0:  # drawn only when used: the argmax plays as it always has
+            self._noise_key = int(rng.integers(2**63))
 
     def inputs(self, game: Game) -> tuple[CoordInputs, Observation]:
         """The network's inputs on this game, as its checkpoint says to build them."""
@@ -122,6 +143,9 @@ class CoordinationPolicy(Policy):
             logits = stored.copy()
         if not self.allow_hold:
             logits[cmask.any(-1), f] = -np.inf
+        if self.temperature > 0:  # argmax(s + T g), g Gumbel: a sample of softmax(s / T)
+            noise = candidate_gumbel(self._noise_key, candidates)
+            logits[:, :f] += self.temperature * noise.reshape(b * n, f)
         choice = logits.argmax(-1).reshape(b, n)
         slot = np.minimum(choice, f - 1)
         targets = np.take_along_axis(candidates, slot[..., None], -1)[..., 0]
@@ -143,10 +167,11 @@ class NoCommunicationPolicy(CoordinationPolicy):
         commit: bool = False,
         threads: int | None = 1,
         decide_every: int | None = None,
+        temperature: float = 0.0,
     ) -> None:
         if checkpoint is None:
             checkpoint = default_checkpoint("mlp")
-        super().__init__(checkpoint, allow_hold, commit, threads, decide_every)
+        super().__init__(checkpoint, allow_hold, commit, threads, decide_every, temperature)
         if self.model.config.use_messages:
             raise PerimeterDefenseError(
                 f"checkpoint {str(self.checkpoint)!r} communicates; mlp needs --no-messages"

@@ -53,6 +53,8 @@ POLICY_STYLES: dict[str, PolicyStyle] = {
     "gnn-paper": PolicyStyle("tab:cyan", "D"),
     "mlp": PolicyStyle("tab:red", "^"),
     "mlp-paper": PolicyStyle("tab:pink", "v"),
+    "gnn-sampled": PolicyStyle("navy", "3"),
+    "mlp-sampled": PolicyStyle("darkred", "4"),
     "greedy": PolicyStyle("tab:orange", "P"),
     "random": PolicyStyle("tab:green", "X"),
     "greedy-wide": PolicyStyle("goldenrod", "p"),

@@ -56,6 +56,9 @@ class PolicySpec:
     """Default re-planning interval in steps (a plan is also re-made at every event)."""
     perception: str = "k-hop"
     """What it may sense, one of :data:`PERCEPTIONS` (a checkpoint may use less)."""
+    options: tuple[tuple[str, Any], ...] = ()
+    """Constructor options this entry fixes (a variant of another entry's class); options
+    given to :func:`make_policy` override them."""
 
     def __post_init__(self) -> None:
         if self.perception not in PERCEPTIONS:
@@ -78,6 +81,11 @@ class PolicySpec:
         """Whether ``+negotiate`` applies: every decentralised policy may be given it."""
         return self.information == "local"
 
+
+#: Temperature of ``gnn-sampled`` and ``mlp-sampled``: each defender acts by a sample of the
+#: network's softmax at this temperature, its noise fixed for the game (tuned on the
+#: project's seeds 30000+ at N = 40 and 1000; the study in the documentation).
+SAMPLING_TEMPERATURE = 0.5
 
 #: Policies by name. Re-planning: under equilibrium play a matched pair's payoff stays
 #: constant (paper section 3.5), so the expert's matching and greedy's lowest-payoff choice
@@ -120,6 +128,20 @@ POLICIES: dict[str, PolicySpec | PolicyFactory | str] = {
         checkpoint="coordination",
         replan_every=10,
         perception="wide",
+    ),
+    "gnn-sampled": PolicySpec(
+        "perimeter_defense.learn.coordination_policy:CoordinationPolicy",
+        checkpoint="coordination",
+        replan_every=10,
+        perception="wide",
+        options=(("temperature", SAMPLING_TEMPERATURE),),
+    ),
+    "mlp-sampled": PolicySpec(
+        "perimeter_defense.learn.coordination_policy:NoCommunicationPolicy",
+        checkpoint="coordination",
+        replan_every=10,
+        perception="wide",
+        options=(("temperature", SAMPLING_TEMPERATURE),),
     ),
     "mlp-paper": PolicySpec(
         "perimeter_defense.learn.learned:PaperMLPPolicy",
@@ -188,7 +210,7 @@ def make_policy(name: str, negotiate: bool = False, **options: Any) -> Policy:
     base, suffixed = split_spec(name)
     factory = policy_factory(base)
     try:
-        policy = factory(**options)
+        policy = factory(**{**dict(policy_spec(base).options), **options})
     except TypeError as exc:
         reason = str(exc).split("__init__() ")[-1]
         raise PerimeterDefenseError(f"bad options for policy {base!r}: {reason}") from None
