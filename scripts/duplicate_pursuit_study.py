@@ -50,7 +50,7 @@ def figure(rows: list[dict], path: Path) -> None:
 
 def main() -> None:
     from perimeter_defense.experiments.pursuit import candidate_sharing, duplicate_pursuit
-    from perimeter_defense.io import read_json
+    from perimeter_defense.reading import read_json
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--policies", nargs="+", type=parse_policy, required=True)

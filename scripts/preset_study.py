@@ -21,9 +21,10 @@ from typing import Any
 
 import numpy as np
 
-from perimeter_defense.io import atomic_write_text, unique_keys
+from perimeter_defense.io import atomic_write_text
 from perimeter_defense.policies.registry import make_policy
 from perimeter_defense.policies.rollout import play
+from perimeter_defense.reading import unique_keys
 from perimeter_defense.sim.rules import Rules
 from perimeter_defense.sim.scenarios import sample_scenario
 

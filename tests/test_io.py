@@ -16,14 +16,8 @@ import numpy as np
 import pytest
 
 from perimeter_defense.errors import PerimeterDefenseError
-from perimeter_defense.io import (
-    append_durably,
-    atomic_path,
-    atomic_write_text,
-    read_input_bytes,
-    read_npz,
-    shorten,
-)
+from perimeter_defense.io import append_durably, atomic_path, atomic_write_text
+from perimeter_defense.reading import read_input_bytes, read_npz, shorten
 
 
 def test_write_replaces_in_one_step(tmp_path):
@@ -214,7 +208,7 @@ def test_a_symlinked_lock_is_refused_and_never_followed(tmp_path, kind):
 
 
 def test_json_nested_too_deeply_is_a_one_line_refusal(tmp_path):
-    from perimeter_defense.io import read_json
+    from perimeter_defense.reading import read_json
 
     path = tmp_path / "deep.json"
     path.write_text("[" * 100_000 + "]" * 100_000)
@@ -253,7 +247,7 @@ def test_a_key_given_twice_is_refused_wherever_json_is_read(tmp_path):
     naming the file and the key: records and manifests, config files, the results log."""
     from perimeter_defense.cli.config import read_table
     from perimeter_defense.experiments.results import ResultsLog
-    from perimeter_defense.io import read_json
+    from perimeter_defense.reading import read_json
 
     path = tmp_path / "config.json"
     path.write_text('{"trials": 3, "nested": {"seed": 1, "seed": 2}}')

@@ -39,7 +39,7 @@ from perimeter_defense.cli.experiments import (
 from perimeter_defense.cli.learning import add_generate, add_train, run_generate, run_train
 from perimeter_defense.cli.simulate import add_simulate, run_simulate
 from perimeter_defense.errors import PerimeterDefenseError
-from perimeter_defense.io import shorten
+from perimeter_defense.reading import shorten
 
 Command = tuple[Callable[[argparse._SubParsersAction], None], Callable[[argparse.Namespace], int]]
 

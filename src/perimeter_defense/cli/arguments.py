@@ -15,7 +15,7 @@ from perimeter_defense.errors import PerimeterDefenseError
 
 
 def _shown(text: str) -> str:
-    from perimeter_defense.io import shorten
+    from perimeter_defense.reading import shorten
 
     return repr(shorten(text))
 
@@ -297,7 +297,7 @@ MAX_MESSAGE_CHARS = 600
 def user_message(message: str) -> str:
     """A library message in the user's words: option names, plain numbers, no value quoted at
     length (a 10 MB string in a config file is not echoed)."""
-    from perimeter_defense.io import shorten
+    from perimeter_defense.reading import shorten
 
     message = _LONG_QUOTED.sub(lambda m: repr(shorten(m.group(0)[1:-1], 200)), message)
     message = " ".join(shorten(message, MAX_MESSAGE_CHARS).split("\n"))

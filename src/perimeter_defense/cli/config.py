@@ -23,7 +23,7 @@ from typing import Any
 
 from perimeter_defense.cli.arguments import suggest_option
 from perimeter_defense.errors import PerimeterDefenseError
-from perimeter_defense.io import DuplicateKeyError, read_input_text, shorten, unique_keys
+from perimeter_defense.reading import DuplicateKeyError, read_input_text, shorten, unique_keys
 
 #: Keys of the files run records hold that follow from the other keys (ignored on replay).
 _DERIVED_EVALUATE = ("game", "perception", "scenario")

@@ -94,8 +94,8 @@ from perimeter_defense.env.layout import (
 )
 from perimeter_defense.env.options import RENDER_MODES
 from perimeter_defense.errors import PerimeterDefenseError
-from perimeter_defense.io import shorten
 from perimeter_defense.policies.base import Policy
+from perimeter_defense.reading import shorten
 from perimeter_defense.sim.game import Game, GameConfig
 from perimeter_defense.sim.perception import PerceptionConfig
 from perimeter_defense.sim.scenarios import Scenario, ScenarioConfig

@@ -17,11 +17,9 @@ from pathlib import Path
 from typing import Any, get_type_hints
 
 from perimeter_defense.errors import PerimeterDefenseError
-from perimeter_defense.io import (
+from perimeter_defense.io import append_durably, atomic_write_text, open_log
+from perimeter_defense.reading import (
     DuplicateKeyError,
-    append_durably,
-    atomic_write_text,
-    open_log,
     read_input_bytes,
     read_input_text,
     read_json,
@@ -134,7 +132,7 @@ _TYPE_NAMES = {int: "an integer", float: "a finite number", str: "a string"}
 class ResultsLog:
     """Append-only JSON-lines log of finished cells; a torn last line is dropped on load.
 
-    The log is read as a regular file of at most :data:`~perimeter_defense.io.MAX_INPUT_BYTES`
+    The log is read as a regular file of at most :data:`~perimeter_defense.reading.MAX_INPUT_BYTES`
     and written in place, never through a symbolic link; every row is checked against
     :class:`ResultRow` as it is read.
     """

@@ -19,9 +19,10 @@ from pathlib import Path
 import torch
 
 from perimeter_defense.errors import PerimeterDefenseError
-from perimeter_defense.io import atomic_path, check_archive, read_input_bytes, shorten
+from perimeter_defense.io import atomic_path
 from perimeter_defense.learn.features import FeatureConfig, input_dim
 from perimeter_defense.learn.models import DecisionNetwork, ModelConfig, build_model
+from perimeter_defense.reading import check_archive, read_input_bytes, shorten
 from perimeter_defense.sim.perception import PerceptionConfig
 
 CHECKPOINT_FORMAT = "perimeter-defense-checkpoint/1"

@@ -34,14 +34,7 @@ import numpy as np
 import torch
 
 from perimeter_defense.errors import PerimeterDefenseError
-from perimeter_defense.io import (
-    atomic_write_bytes,
-    npz_arrays,
-    read_input_bytes,
-    read_json,
-    remove_stale_temporaries,
-    run_folder_lock,
-)
+from perimeter_defense.io import atomic_write_bytes, remove_stale_temporaries, run_folder_lock
 from perimeter_defense.learn.coordination import (
     CoordConfig,
     CoordinationNetwork,
@@ -61,6 +54,7 @@ from perimeter_defense.learn.dagger_manifest import MANIFEST_FILE, RunManifest
 from perimeter_defense.learn.wide_view import WIDE_CHANNELS
 from perimeter_defense.policies.base import Policy
 from perimeter_defense.policies.expert import ExpertPolicy
+from perimeter_defense.reading import npz_arrays, read_input_bytes, read_json
 from perimeter_defense.sim.game import Game
 from perimeter_defense.sim.loop import run
 from perimeter_defense.sim.rules import Rules

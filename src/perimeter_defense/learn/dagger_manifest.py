@@ -17,8 +17,9 @@ from typing import Any
 import numpy as np
 
 from perimeter_defense.errors import PerimeterDefenseError
-from perimeter_defense.io import atomic_write_text, read_json
+from perimeter_defense.io import atomic_write_text
 from perimeter_defense.learn.dagger_config import DaggerConfig
+from perimeter_defense.reading import read_json
 
 MANIFEST_FILE = "manifest.json"
 

@@ -20,13 +20,10 @@ from perimeter_defense.errors import PerimeterDefenseError
 from perimeter_defense.io import (
     atomic_write_text,
     held_outputs,
-    npz_arrays,
-    read_input_bytes,
-    read_json,
     remove_stale_temporaries,
-    shorten,
     waiting_lock,
 )
+from perimeter_defense.reading import npz_arrays, read_input_bytes, read_json, shorten
 
 MANIFEST = "manifest.json"
 FORMAT = "perimeter-defense-demonstrations/1"

@@ -37,7 +37,6 @@ from perimeter_defense.errors import PerimeterDefenseError
 from perimeter_defense.io import (
     atomic_write_text,
     check_run_folder,
-    read_input_bytes,
     remove_stale_temporaries,
     run_folder_lock,
 )
@@ -56,6 +55,7 @@ from perimeter_defense.learn.shards import (
     load_split,
     read_manifest,
 )
+from perimeter_defense.reading import read_input_bytes
 from perimeter_defense.sim.bounds import MAX_SEED
 from perimeter_defense.sim.perception import PerceptionConfig
 

@@ -14,7 +14,7 @@ import numpy as np
 from scipy import sparse
 
 from perimeter_defense.errors import PerimeterDefenseError, check_positive
-from perimeter_defense.io import shorten
+from perimeter_defense.reading import shorten
 from perimeter_defense.sim.bounds import check_game_size
 from perimeter_defense.sim.geometry import dome_to_cartesian
 from perimeter_defense.sim.motion import move_on_dome, move_on_ground

@@ -17,7 +17,8 @@ from pathlib import Path
 import numpy as np
 
 from perimeter_defense.errors import PerimeterDefenseError, check_finite, check_positive
-from perimeter_defense.io import DuplicateKeyError, atomic_write_text, read_input_text, unique_keys
+from perimeter_defense.io import atomic_write_text
+from perimeter_defense.reading import DuplicateKeyError, read_input_text, unique_keys
 from perimeter_defense.sim.bounds import MAX_AGENTS, check_batch_size
 
 #: Largest dome radius (m): beyond it a game's horizon, 20 R / v_A, is beyond any step budget.

@@ -44,7 +44,8 @@ from typing import Any
 import numpy as np
 
 from perimeter_defense.errors import PerimeterDefenseError
-from perimeter_defense.io import DuplicateKeyError, atomic_path, read_npz, shorten, unique_keys
+from perimeter_defense.io import atomic_path
+from perimeter_defense.reading import DuplicateKeyError, read_npz, shorten, unique_keys
 from perimeter_defense.sim.bounds import MAX_AGENTS
 from perimeter_defense.sim.game import Game
 from perimeter_defense.sim.geometry import dome_to_cartesian
