@@ -85,7 +85,7 @@ class PolicySpec:
 #: Temperature of ``gnn-sampled`` and ``mlp-sampled``: each defender acts by a sample of the
 #: network's softmax at this temperature, its noise fixed for the game (tuned on the
 #: project's seeds 30000+ at N = 40 and 1000; the study in the documentation).
-SAMPLING_TEMPERATURE = 0.5
+SAMPLING_TEMPERATURE = 0.25
 
 #: Policies by name. Re-planning: under equilibrium play a matched pair's payoff stays
 #: constant (paper section 3.5), so the expert's matching and greedy's lowest-payoff choice
