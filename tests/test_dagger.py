@@ -407,3 +407,18 @@ def test_a_tiny_run_of_the_shipped_recipe_is_deterministic(tmp_path):
     manifest = json.loads((tmp_path / "a" / "manifest.json").read_text())
     command = manifest["invocations"][0]["command"]
     assert command.startswith("perimeter-defense dagger --config ") and "--rounds 1" in command
+
+
+def test_sampled_rollouts_play_the_sampled_policy_and_an_argmax_recipe_keeps_its_json(tmp_path):
+    assert "rollout_temperature" not in TINY.to_json()  # older runs resume unchanged
+    sampled = replace(TINY, rollout_temperature=0.25)
+    assert sampled.to_json()["rollout_temperature"] == 0.25
+    run_dagger(sampled, tmp_path, log=None)
+    other = {k: v for k, v in files(tmp_path).items() if k.startswith("data-round1")}
+    argmax = tmp_path / "argmax"
+    run_dagger(TINY, argmax, log=None)
+    # the same expert games in round 0, the network's own games played another way after it
+    assert files(argmax)["data-round0.npz"] == files(tmp_path)["data-round0.npz"]
+    assert other != {k: v for k, v in files(argmax).items() if k.startswith("data-round1")}
+    with pytest.raises(PerimeterDefenseError, match="rollout_temperature"):
+        replace(TINY, rollout_temperature=-1.0)

@@ -237,6 +237,15 @@ def add_dagger(sub: argparse._SubParsersAction) -> None:
         f" default: {d.rollout_replan_every})",
     )
     p.add_argument(
+        "--rollout-temperature",
+        type=finite_float,
+        default=d.rollout_temperature,
+        metavar="T",
+        help="the network's own games act by a sample of its softmax at this temperature, each"
+        " defender's noise fixed for the game (gnn-sampled plays at 0.25; default:"
+        f" {d.rollout_temperature}, the argmax)",
+    )
+    p.add_argument(
         "--no-round0-previous",
         dest="round0_previous",
         action="store_false",

@@ -509,7 +509,10 @@ def _collect_round(
             replan = EXPERT_REPLAN_EVERY
         else:
             policy = CoordinationPolicy(
-                out / model_name(r - 1), allow_hold=config.rollout_hold, threads=None
+                out / model_name(r - 1),
+                allow_hold=config.rollout_hold,
+                threads=None,
+                temperature=config.rollout_temperature,
             )
             replan = config.rollout_replan_every
         new[group.key] = collect(

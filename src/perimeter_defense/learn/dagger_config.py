@@ -46,6 +46,7 @@ LATER_FIELDS = {
     "calibrated_sizes": (),
     "label_window": 2.0,
     "candidates": "distance",
+    "rollout_temperature": 0.0,
 }
 #: Seeds of the calibrated games lie this far from the recipe's own.
 CALIBRATED_SEED_OFFSET = 500_000
@@ -148,6 +149,11 @@ class DaggerConfig:
     """How each defender picks its candidates among what it senses: its nearest (paper
     section 3.2) or its nearest in azimuth (:data:`~perimeter_defense.sim.perception.
     CANDIDATE_ORDERS`)."""
+    rollout_temperature: float = 0.0
+    """The network's own games act by a sample of its softmax at this temperature, each
+    defender's noise fixed for the game (0: the argmax; ``gnn-sampled`` plays at
+    :data:`~perimeter_defense.policies.registry.SAMPLING_TEMPERATURE`), so that the states
+    labelled are those of the policy that is played."""
 
     def __post_init__(self) -> None:
         for name in ("rounds", "seed"):
@@ -182,6 +188,15 @@ class DaggerConfig:
         ):
             raise PerimeterDefenseError(
                 f"keep_bonus must be a number in [0, 100] seconds; got {self.keep_bonus!r}"
+            )
+        if (
+            not isinstance(self.rollout_temperature, int | float)
+            or isinstance(self.rollout_temperature, bool)
+            or not 0 <= self.rollout_temperature < math.inf
+        ):
+            raise PerimeterDefenseError(
+                "rollout_temperature must be a finite number >= 0; got"
+                f" {self.rollout_temperature!r}"
             )
         for name in ("lr", "sigma"):
             value = getattr(self, name)
