@@ -214,6 +214,20 @@ def test_large_section_plays_whole_games_of_every_policy():
         assert 0 <= figures[f"{policy}_n6_captures"] <= 6
         assert figures[f"{policy}_n6_game_s"] > 0
     assert figures["gnn_n6_two_threads_speedup"] > 0
-    assert [s.name for s in LARGE_SECTIONS] == ["large"]
+    assert [s.name for s in LARGE_SECTIONS] == ["large", "huge"]
     with pytest.raises(PerimeterDefenseError, match="unknown benchmark section"):
         run_benchmarks(quick=True, sections=["large"], large=True)  # never with --quick
+
+
+def test_huge_section_plays_each_game_in_its_own_process():
+    """The huge section at small sizes: each game's figures, its peak memory, the ratio."""
+    from perimeter_defense.experiments.benchmark_games import huge_section
+
+    figures = huge_section(False, n=12, policies=("random",), baseline_n=6)
+    for n in (6, 12):
+        assert 0 <= figures[f"random_n{n}_caught"] <= 1
+        assert figures[f"random_n{n}_steps"] > 0
+        assert 0.05 < figures[f"random_n{n}_peak_gb"] < 20
+    assert figures["random_n12_vs_n6"] == pytest.approx(
+        figures["random_n12_game_s"] / figures["random_n6_game_s"]
+    )

@@ -24,7 +24,12 @@ import numpy as np
 
 from perimeter_defense.errors import MissingExtraError, PerimeterDefenseError
 from perimeter_defense.experiments.benchmark_env import SECTION as ENV_SECTION
-from perimeter_defense.experiments.benchmark_games import LARGE_SIZE, large_section
+from perimeter_defense.experiments.benchmark_games import (
+    HUGE_SIZE,
+    LARGE_SIZE,
+    huge_section,
+    large_section,
+)
 from perimeter_defense.experiments.benchmark_learning import (
     datagen_section,
     evaluation_section,
@@ -111,7 +116,8 @@ SECTIONS: list[Section] = [
 ]
 
 
-#: Sections run only when asked for (``--large``): whole games at large N, minutes each.
+#: Sections run only when asked for (``--large``): whole games at large N, minutes each at
+#: N = 1000 and tens of minutes at N = 10,000.
 LARGE_SECTIONS: list[Section] = [
     Section(
         "large",
@@ -130,6 +136,16 @@ LARGE_SECTIONS: list[Section] = [
                 "gnn game, two threads vs one",
                 "x",
             ),
+        ),
+    ),
+    Section(
+        "huge",
+        f"whole {HUGE_SIZE:,}-vs-{HUGE_SIZE:,} games of gnn and random, each in a fresh process"
+        f" (peak memory), against the same policy's {LARGE_SIZE}-vs-{LARGE_SIZE} game",
+        huge_section,
+        (
+            Target(f"gnn_n{HUGE_SIZE}_game_s", 1800.0, False, "one gnn game at N = 10,000", "s"),
+            Target(f"gnn_n{HUGE_SIZE}_peak_gb", 4.0, False, "peak memory, gnn at N = 10,000", "GB"),
         ),
     ),
 ]

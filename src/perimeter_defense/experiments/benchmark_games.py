@@ -8,12 +8,17 @@ one core; the shipped ``gnn`` is also played with two threads (numba and PyTorch
 the speed-up of both cores on one game.
 
 ``perimeter-defense benchmark --large`` runs it (off by default and in ``--quick``: one
-1000-vs-1000 game takes minutes per policy).
+1000-vs-1000 game takes minutes per policy), and then :func:`huge_section`: whole
+10,000-vs-10,000 games of ``gnn`` and ``random``, each in a fresh process so that its peak
+memory is its own (tens of minutes each).
 """
 
 from __future__ import annotations
 
+import multiprocessing
+import resource
 import time
+from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
 from perimeter_defense.experiments.measure import Figures
@@ -21,6 +26,9 @@ from perimeter_defense.experiments.measure import Figures
 #: Team size and policies of the large section.
 LARGE_SIZE = 1000
 LARGE_POLICIES = ("gnn", "mlp", "greedy", "random", "gnn-paper", "expert")
+#: Team size and policies of the huge section (the expert's dense matching does not fit).
+HUGE_SIZE = 10_000
+HUGE_POLICIES = ("gnn", "random")
 
 
 def _threads(count: int) -> None:
@@ -72,4 +80,39 @@ def large_section(
         two = game_wall("gnn", n, threads=2)
         figures[f"gnn_n{n}_two_threads_game_s"] = two["game_s"]
         figures[f"gnn_n{n}_two_threads_speedup"] = figures[f"gnn_n{n}_game_s"] / two["game_s"]
+    return figures
+
+
+def _game_in_fresh_process(policy: str, n: int, seed: int) -> dict[str, float]:
+    from perimeter_defense.experiments.evaluation import warm_up
+
+    warm_up()
+    figures = game_wall(policy, n, seed)
+    # ru_maxrss is in kB on Linux: the peak of this process, which played only this game
+    figures["peak_gb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6
+    figures["caught"] = figures["captures"] / n
+    return figures
+
+
+def huge_section(
+    quick: bool,
+    n: int = HUGE_SIZE,
+    policies: tuple[str, ...] = HUGE_POLICIES,
+    baseline_n: int = LARGE_SIZE,
+) -> Figures:
+    """Benchmark section: one whole ``n``-vs-``n`` game per policy, each in a fresh process
+    (its wall time, steps, captures, fraction caught and peak resident memory), against the
+    same policy's whole game at ``baseline_n`` in the same kind of process: the ratio of the
+    two is how a whole game scales with the team size."""
+    figures: Figures = {}
+    context = multiprocessing.get_context("spawn")  # a fresh process: its own peak memory
+    for policy in policies:
+        for size in (baseline_n, n):
+            with ProcessPoolExecutor(1, mp_context=context) as pool:
+                played = pool.submit(_game_in_fresh_process, policy, size, 0).result()
+            for key, value in played.items():
+                figures[f"{policy}_n{size}_{key}"] = value
+        figures[f"{policy}_n{n}_vs_n{baseline_n}"] = (
+            figures[f"{policy}_n{n}_game_s"] / figures[f"{policy}_n{baseline_n}_game_s"]
+        )
     return figures
