@@ -107,8 +107,8 @@ def add_benchmark(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--large",
         action="store_true",
-        help="also play one whole 1000-vs-1000 game per policy (tens of minutes; ignored "
-        "with --quick; default: off)",
+        help="also play one whole 1000-vs-1000 game per policy and whole 10,000-vs-10,000"
+        " games of gnn and random (hours; ignored with --quick; default: off)",
     )
     p.add_argument(
         "--json",
