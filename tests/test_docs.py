@@ -176,3 +176,25 @@ def test_modules_cited_in_the_code_exist():
     assert cited, "no module cited: the pattern is wrong"
     missing = sorted((page, name) for page, name in cited if not _resolves(name))
     assert not missing, f"modules or names that do not exist: {missing}"
+
+
+def test_the_layer_table_lists_every_module_of_the_package():
+    """docs/development.md's table of layers names every module, each in its package's row."""
+    text = (ROOT / "docs" / "development.md").read_text()
+    table = [line for line in text.splitlines() if line.startswith("| ")]
+    package = ROOT / "src" / "perimeter_defense"
+    missing = []
+    for path in sorted(package.rglob("*.py")):
+        if path.name == "__init__.py":
+            continue
+        folder = path.parent.relative_to(package)
+        if folder == Path("."):
+            cited = any(f"`{path.name}`" in line for line in table)
+        else:
+            cited = any(
+                f"`{folder}/`" in line and f"`{path.stem}`" in line.split(f"`{folder}/`", 1)[1]
+                for line in table
+            )
+        if not cited:
+            missing.append(str(path.relative_to(package)))
+    assert not missing, f"modules missing from the layer table of docs/development.md: {missing}"
