@@ -22,6 +22,21 @@ def test_specs_name_the_option():
 def test_the_centralised_expert_takes_no_negotiation():
     with pytest.raises(PerimeterDefenseError, match="decentralised"):
         make_policy("expert+negotiate")
+    from perimeter_defense.policies.negotiated import NegotiatedPolicy
+
+    for name in ("expert", "expert-window", "expert-heading"):  # built by hand too
+        with pytest.raises(PerimeterDefenseError, match=f"{name} is centralised"):
+            NegotiatedPolicy(make_policy(name))
+
+
+def test_a_policy_knows_whether_it_is_centralised_as_its_registry_entry_says():
+    from perimeter_defense.policies.registry import POLICIES, policy_spec
+
+    pytest.importorskip("torch")
+    for name in POLICIES:
+        policy = make_policy(name)
+        assert policy.name == name  # the registered name, variants included
+        assert policy.centralised == policy_spec(name).centralised, name
 
 
 def _shared_targets(targets: np.ndarray) -> int:

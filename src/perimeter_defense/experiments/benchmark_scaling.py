@@ -30,7 +30,9 @@ QUICK_SIZES = (10, 100, 300)
 #: Largest N at which the dense reference and the expert (a dense matching) are timed.
 DENSE_MAX = 1000
 EXPERT_MAX = 1000
-POLICIES = ("game", "random", "greedy", "mlp", "gnn", "expert")
+#: The game alone (defenders hold; intruders still search their most threatening defender).
+GAME = "game"
+POLICIES = (GAME, "random", "greedy", "mlp", "gnn", "expert")
 
 
 def _one_core() -> None:
@@ -51,7 +53,7 @@ def step_time(policy_name: str, n: int, steps: int, method: str | None = None) -
     scenario = sample_scenario(n, seed=0)
     with forced_path(method):
         game = Game(scenario)
-        policy = None if policy_name == "game" else make_policy(policy_name)
+        policy = None if policy_name == GAME else make_policy(policy_name)
         hold = np.full(game.defender_alive.shape, -1, dtype=np.int64)
         if policy is not None:
             policy.reset(game, np.random.default_rng(0))
@@ -77,6 +79,8 @@ def fit_exponent(sizes: list[int], seconds: list[float], start: int = 100) -> fl
 def measure(sizes: tuple[int, ...], steps: int, dense_max: int = DENSE_MAX) -> dict:
     """``{"default" | "dense": {policy: {N: seconds per step}}}``; ``default`` is what a
     game does (the sparse path above the size thresholds, the dense one below)."""
+    from perimeter_defense.policies.registry import policy_spec
+
     _one_core()
     out: dict = {"default": {}, "dense": {}}
     for policy in POLICIES:
@@ -85,8 +89,8 @@ def measure(sizes: tuple[int, ...], steps: int, dense_max: int = DENSE_MAX) -> d
             for n in sizes:
                 if method == "dense" and n > dense_max:
                     continue
-                if policy == "expert" and n > EXPERT_MAX:
-                    continue
+                if policy != GAME and policy_spec(policy).centralised and n > EXPERT_MAX:
+                    continue  # the dense matching of a centralised policy: N^2 memory
                 count = 3 * steps if n <= 300 else (steps if n < 3000 else max(2, steps // 2))
                 row[n] = step_time(policy, n, count, None if method == "default" else method)
             out[method][policy] = row
@@ -107,7 +111,11 @@ def figures_of(results: dict) -> Figures:
             figures[f"speedup_{policy}_n100"] = dense[100] / row[100]
     speedups = [v for k, v in figures.items() if k.startswith("speedup_")]
     figures["speedup_n100_min"] = min(speedups) if speedups else float("nan")
-    exponents = [figures[f"exponent_{p}"] for p in ("game", "random", "greedy", "mlp", "gnn")]
+    from perimeter_defense.policies.registry import policy_spec
+
+    # the target is on the game and the decentralised policies (a centralised matching is N^3)
+    decentralised = [p for p in POLICIES if p == GAME or not policy_spec(p).centralised]
+    exponents = [figures[f"exponent_{p}"] for p in decentralised]
     figures["exponent_max"] = max(exponents)
     return figures
 

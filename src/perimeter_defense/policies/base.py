@@ -11,6 +11,9 @@ class Policy:
     """Base class: ``reset`` once per batch, then ``act`` at every planning step."""
 
     name = "policy"
+    centralised = False
+    """Decides from the whole game state (the expert and its variants): no defender could run
+    it alone, so no hand negotiation applies to it."""
 
     def reset(self, game: Game, rng: np.random.Generator) -> None:
         """Prepare for a new batch of games; ``rng`` is the policy's only source of randomness."""

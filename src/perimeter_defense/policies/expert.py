@@ -166,6 +166,7 @@ class ExpertPolicy(Policy):
     """Centralised maximum matching with full information (paper eq. 5)."""
 
     name = "expert"
+    centralised = True
 
     def act(self, game: Game) -> np.ndarray:
         # only pairs that can be negative matter to the matching (paper eq. 5)
@@ -208,6 +209,7 @@ class WindowedExpertPolicy(Policy):
     """
 
     name = "expert-window"
+    centralised = True
 
     def __init__(self, window: float = 2.0) -> None:
         if not isinstance(window, int | float) or isinstance(window, bool) or not window > 0:
@@ -265,6 +267,7 @@ class HeadingExpertPolicy(Policy):
     reach here."""
 
     name = "expert-heading"
+    centralised = True
 
     def act(self, game: Game) -> np.ndarray:
         obs = game.observation()

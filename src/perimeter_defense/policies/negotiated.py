@@ -35,9 +35,9 @@ class NegotiatedPolicy(Policy):
     """
 
     def __init__(self, base: Policy, rounds: int | None = None, reach: int | None = None) -> None:
-        if base.name == "expert":
+        if base.centralised:
             raise PerimeterDefenseError(
-                "expert is centralised: --negotiate applies to decentralised policies only"
+                f"{base.name} is centralised: --negotiate applies to decentralised policies only"
             )
         self.base = base
         self.name = f"{base.name}{NEGOTIATE_SUFFIX}"

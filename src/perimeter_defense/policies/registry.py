@@ -77,9 +77,14 @@ class PolicySpec:
         return self.checkpoint is not None
 
     @property
+    def centralised(self) -> bool:
+        """Decides from the whole game state (a dense matching: N^2 memory)."""
+        return self.information == "state"
+
+    @property
     def negotiable(self) -> bool:
         """Whether ``+negotiate`` applies: every decentralised policy may be given it."""
-        return self.information == "local"
+        return not self.centralised
 
 
 #: Temperature of ``gnn-sampled`` and ``mlp-sampled``: each defender acts by a sample of the
@@ -214,6 +219,7 @@ def make_policy(name: str, negotiate: bool = False, **options: Any) -> Policy:
     except TypeError as exc:
         reason = str(exc).split("__init__() ")[-1]
         raise PerimeterDefenseError(f"bad options for policy {base!r}: {reason}") from None
+    policy.name = base  # the registered name, also for a variant of another entry's class
     if negotiate or suffixed:
         if not policy_spec(base).negotiable:
             raise PerimeterDefenseError(
