@@ -6,6 +6,7 @@ import math
 
 import pytest
 
+from perimeter_defense.errors import PerimeterDefenseError
 from perimeter_defense.experiments import tables
 from perimeter_defense.experiments.results import load_rows
 
@@ -112,3 +113,17 @@ def test_paper_numbers_match_game_md_section_8():
         for n, ratio in tables.PAPER_COMPARATIVE[other].items():
             derived = tables.PAPER_FRACTION["gnn"][n] / ratio
             assert derived == pytest.approx(tables.PAPER_FRACTION[other][n], abs=0.011)
+
+
+def test_the_registry_says_which_policy_fills_each_of_the_papers_rows():
+    from perimeter_defense.policies.registry import paper_method, paper_policy, stands_in_for
+
+    assert paper_policy("gnn", ["gnn", "greedy"]) == "gnn"  # the project's, in its place
+    assert paper_policy("gnn", ["gnn", "gnn-paper"]) == "gnn-paper"  # the paper's own first
+    assert paper_policy("mlp", ["greedy"]) == "mlp"  # neither played: what reproduce plays
+    assert paper_policy("greedy", []) == "greedy"
+    assert paper_method("gnn-paper") == "gnn" and paper_method("gnn") is None
+    assert paper_method("greedy+negotiate") is None and paper_method("moon") is None
+    assert stands_in_for("gnn") == "gnn" and stands_in_for("gnn-sampled") is None
+    with pytest.raises(PerimeterDefenseError, match="paper's 'moon'"):
+        paper_policy("moon", [])

@@ -26,7 +26,8 @@ from perimeter_defense.experiments.stats import (
     ratio_of_totals,
     verdict,
 )
-from perimeter_defense.experiments.tables import SMALL_SCALE_MAX, accuracies, comparisons
+from perimeter_defense.experiments.tables import SMALL_SCALE_MAX, accuracies
+from perimeter_defense.policies.registry import paper_method, paper_policy, stands_in_for
 
 
 @dataclass
@@ -56,13 +57,16 @@ class Evidence:
         self.frac = (
             {(a.policy, a.team_size): a.fraction_mean for a in accuracies(main)} if main else {}
         )
-        self.comp = comparisons(main, "gnn") if main else []
         self.policies = {r["policy"] for r in main}
         self.sizes = sorted({int(r["team_size"]) for r in main})
         self.small = [n for n in self.sizes if n <= SMALL_SCALE_MAX]
         self.large = [n for n in self.sizes if n > SMALL_SCALE_MAX]
-        self.subject = "gnn-paper" if "gnn-paper" in self.policies else "gnn"
-        self.mlp = "mlp-paper" if "mlp-paper" in self.policies else "mlp"
+        # the policies that fill the paper's rows (the registry says which is which)
+        self.subject = paper_policy("gnn", self.policies)
+        self.mlp = paper_policy("mlp", self.policies)
+        self.expert = paper_policy("expert", self.policies)
+        self.greedy = paper_policy("greedy", self.policies)
+        self.random = paper_policy("random", self.policies)
 
     def games(self, policy: str, n: int) -> dict[Any, float]:
         """Fraction caught of each game of ``policy`` at team size ``n``, keyed by seed."""
@@ -70,11 +74,10 @@ class Evidence:
 
     def beside(self) -> str:
         """The project's gnn beside the paper's method, when both were played."""
-        return (
-            " (gnn-paper is the paper's method; gnn shown beside)"
-            if (self.subject == "gnn-paper" and "gnn" in self.policies)
-            else ""
-        )
+        own = [p for p in sorted(self.policies) if stands_in_for(p) == "gnn"]
+        if paper_method(self.subject) != "gnn" or not own:
+            return ""
+        return f" ({self.subject} is the paper's method; {own[0]} shown beside)"
 
     def missing(self, *names: str) -> str | None:
         """Why a claim needing ``names`` cannot be checked, or ``None`` if all were played."""
@@ -139,11 +142,11 @@ def close_to_expert(e: Evidence) -> Claim:
     """The GNN is close to the expert at small N."""
     g = e.subject
     text = f"{g} is close to the expert at small N (0.80-0.95 of its captures)"
-    why = e.missing(g, "expert")
+    why = e.missing(g, e.expert)
     if why or not e.small:
         return Claim(text, UNDECIDED, why or "no small team sizes in the sweep")
     ratios = {
-        n: paired_interval(e.games(g, n), e.games("expert", n), ratio_of_totals) for n in e.small
+        n: paired_interval(e.games(g, n), e.games(e.expert, n), ratio_of_totals) for n in e.small
     }
     verdicts = [verdict(r, 0.80) for r in ratios.values()]
     status = combine(verdicts)
@@ -160,8 +163,8 @@ def beats_baselines(e: Evidence) -> Claim:
     """The GNN beats greedy, random and mlp at every N."""
     g = e.subject
     text = f"{g} beats greedy, random and {e.mlp} at every N"
-    why = e.missing(g, "greedy", "random", e.mlp)
-    present = [p for p in ("greedy", "random", e.mlp) if p in e.policies]
+    why = e.missing(g, e.greedy, e.random, e.mlp)
+    present = [p for p in (e.greedy, e.random, e.mlp) if p in e.policies]
     if g not in e.policies or not present:
         return Claim(text, UNDECIDED, why or "")
     parts, verdicts = [], []
@@ -215,12 +218,12 @@ def mlp_below_random(e: Evidence) -> Claim:
     """mlp falls below random past N = 40."""
     m = e.mlp
     text = f"{m} falls below random past N = 40"
-    why = e.missing(m, "random")
-    beyond = [n for n in e.sizes if n > 40 and (m, n) in e.frac and ("random", n) in e.frac]
+    why = e.missing(m, e.random)
+    beyond = [n for n in e.sizes if n > 40 and (m, n) in e.frac and (e.random, n) in e.frac]
     if why or not beyond:
         return Claim(text, UNDECIDED, why or "no N > 40 in the sweep")
     gaps = {
-        n: paired_interval(e.games(m, n), e.games("random", n), mean_difference) for n in beyond
+        n: paired_interval(e.games(m, n), e.games(e.random, n), mean_difference) for n in beyond
     }
     verdicts = [verdict(d, 0.0, above=False) for d in gaps.values()]
     return Claim(
@@ -269,7 +272,8 @@ def larger_radius(e: Evidence) -> Claim:
     if not rows:
         return Claim(text, UNDECIDED, "the radius sweep did not run")
     played = sorted({r["policy"] for r in rows})
-    judged = [p for p in played if p in ("gnn-paper", "gnn")][:1] or played
+    # the first played of the paper's GNN and the project's (sorted: the project's first)
+    judged = [p for p in played if "gnn" in (paper_method(p), stands_in_for(p))][:1] or played
     parts, verdicts = [], []
     for policy in played:
         mine = [r for r in rows if r["policy"] == policy]
@@ -309,7 +313,7 @@ def expert_scales(e: Evidence) -> Claim:
     if e.expert_step is None:
         return Claim(text, UNDECIDED, "not timed")
     n, seconds, assigned = e.expert_step
-    big = max((n_ for n_ in e.sizes if ("expert", n_) in e.frac), default=None)
+    big = max((n_ for n_ in e.sizes if (e.expert, n_) in e.frac), default=None)
     evidence = (
         f"one expert planning step at N = {n}: {seconds:.2f} s, {assigned} defenders assigned"
         + (f"; whole games played up to N = {big} in the sweep" if big else "")

@@ -24,6 +24,7 @@ import numpy as np
 
 from perimeter_defense.errors import PerimeterDefenseError
 from perimeter_defense.io import atomic_write_text
+from perimeter_defense.policies.registry import paper_method, paper_policy
 
 #: Largest team size of the paper's small scale (Table 1); larger sizes form Table 2.
 SMALL_SCALE_MAX = 10
@@ -234,25 +235,19 @@ class Table:
 
 
 def paper_gnn(rows: Sequence[dict[str, Any]]) -> str:
-    """The policy the paper's GNN numbers stand beside: ``gnn-paper`` (the paper's method) when
-    the rows hold it, else ``gnn``."""
-    return "gnn-paper" if any(r.get("policy") == "gnn-paper" for r in rows) else "gnn"
-
-
-#: Our name of a method -> the paper's name for it.
-_PAPER_NAME = {"mlp-paper": "mlp", "gnn-paper": "gnn"}
+    """The policy the paper's GNN numbers stand beside: the paper's method when the rows hold
+    it, else the project's own network shown in its place (the registry says which)."""
+    return paper_policy("gnn", {str(r["policy"]) for r in rows if r.get("policy")})
 
 
 def _paper_fraction(policy: str, subject: str) -> dict[int, float | None]:
-    """The paper's fractions for ``policy`` (its GNN column belongs to ``subject``, its MLP
-    column to ``mlp-paper``: the project's ``gnn`` and ``mlp`` are other methods)."""
+    """The paper's fractions for ``policy``: its GNN column belongs to ``subject``, every
+    other row to the policy that is the paper's method (the project's own methods have
+    none)."""
     if policy == subject:
         return PAPER_FRACTION["gnn"]
-    if policy == "mlp-paper":
-        return PAPER_FRACTION["mlp"]
-    if policy in ("gnn", "gnn-paper", "mlp"):
-        return {}
-    return PAPER_FRACTION.get(policy, {})
+    method = paper_method(policy)
+    return PAPER_FRACTION.get(method, {}) if method not in (None, "gnn") else {}
 
 
 def scale_of(team_size: int) -> str:
@@ -299,8 +294,8 @@ def accuracy_tables(rows: Sequence[dict[str, Any]], reference: str | None = None
                 continue
             paper_c: dict[int, float | None] = {
                 n: (
-                    PAPER_COMPARATIVE.get(_PAPER_NAME.get(other, other), {}).get(n)
-                    if reference == subject and other != "mlp"
+                    PAPER_COMPARATIVE.get(paper_method(other) or "", {}).get(n)
+                    if reference == subject
                     else None
                 )
                 for n in sizes

@@ -9,7 +9,7 @@ when built, so choosing ``expert`` or a baseline never imports PyTorch.
 from __future__ import annotations
 
 import importlib
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, replace
 from functools import partial
 from typing import Any
@@ -59,6 +59,12 @@ class PolicySpec:
     options: tuple[tuple[str, Any], ...] = ()
     """Constructor options this entry fixes (a variant of another entry's class); options
     given to :func:`make_policy` override them."""
+    paper_method: str | None = None
+    """The paper's name of the method this policy is (a row of its tables: ``expert``,
+    ``gnn``, ``mlp``, ``greedy``, ``random``), None for a method of this project's own."""
+    stands_in_for: str | None = None
+    """The paper's method this project's own policy is shown in place of when the paper's
+    is not played (``gnn`` for the paper's GNN), None for none."""
 
     def __post_init__(self) -> None:
         if self.perception not in PERCEPTIONS:
@@ -100,11 +106,13 @@ SAMPLING_TEMPERATURE = 0.25
 #: local-matching and component-matching, the decentralised references (the expert's matching
 #: on each defender's local information), decide at 10 Hz as the expert.
 POLICIES: dict[str, PolicySpec | PolicyFactory | str] = {
-    "expert": PolicySpec(ExpertPolicy, "state", replan_every=10, perception="state"),
+    "expert": PolicySpec(
+        ExpertPolicy, "state", replan_every=10, perception="state", paper_method="expert"
+    ),
     "expert-heading": PolicySpec(HeadingExpertPolicy, "state", replan_every=10, perception="state"),
     "expert-window": PolicySpec(WindowedExpertPolicy, "state", replan_every=10, perception="state"),
-    "greedy": PolicySpec(GreedyPolicy, replan_every=10),
-    "random": PolicySpec(RandomPolicy),
+    "greedy": PolicySpec(GreedyPolicy, replan_every=10, paper_method="greedy"),
+    "random": PolicySpec(RandomPolicy, paper_method="random"),
     "greedy-wide": PolicySpec(
         partial(GreedyPolicy, view="wide"), replan_every=10, perception="wide"
     ),
@@ -122,17 +130,20 @@ POLICIES: dict[str, PolicySpec | PolicyFactory | str] = {
         checkpoint="coordination",
         replan_every=10,
         perception="wide",
+        stands_in_for="gnn",
     ),
     "gnn-paper": PolicySpec(
         "perimeter_defense.learn.learned:PaperGNNPolicy",
         checkpoint="paper",
         perception="nearest",
+        paper_method="gnn",
     ),
     "mlp": PolicySpec(
         "perimeter_defense.learn.coordination_policy:NoCommunicationPolicy",
         checkpoint="coordination",
         replan_every=10,
         perception="wide",
+        stands_in_for="mlp",
     ),
     "gnn-sampled": PolicySpec(
         "perimeter_defense.learn.coordination_policy:CoordinationPolicy",
@@ -152,6 +163,7 @@ POLICIES: dict[str, PolicySpec | PolicyFactory | str] = {
         "perimeter_defense.learn.learned:PaperMLPPolicy",
         checkpoint="paper",
         perception="nearest",
+        paper_method="mlp",
     ),
 }
 
@@ -204,6 +216,34 @@ def policy_factory(name: str) -> PolicyFactory:
             ) from None
         POLICIES[name] = replace(spec, factory=factory)
     return factory
+
+
+def paper_method(name: str) -> str | None:
+    """The paper's name of the method registered as ``name`` (None for the project's own
+    methods, the ``+negotiate`` variants and unknown names)."""
+    return policy_spec(name).paper_method if name in POLICIES else None
+
+
+def stands_in_for(name: str) -> str | None:
+    """The paper's method the project's policy ``name`` is shown in place of (None for none)."""
+    return policy_spec(name).stands_in_for if name in POLICIES else None
+
+
+def paper_policy(method: str, played: Iterable[str]) -> str:
+    """Which of the ``played`` policies fills the paper's row ``method``: the paper's method
+    itself, else the project's own policy shown in its place; when neither was played, the
+    name that would (the project's own first: the one ``reproduce`` plays by default)."""
+    played = [p for p in played if p in POLICIES]
+    for names, field_name in (
+        (played, "paper_method"),
+        (played, "stands_in_for"),
+        (list(POLICIES), "stands_in_for"),
+        (list(POLICIES), "paper_method"),
+    ):
+        for name in names:
+            if getattr(policy_spec(name), field_name) == method:
+                return name
+    raise PerimeterDefenseError(f"no registered policy is the paper's {method!r}")
 
 
 def make_policy(name: str, negotiate: bool = False, **options: Any) -> Policy:
