@@ -1,8 +1,8 @@
 """Command-line interface: parses arguments and calls library functions, nothing more.
 
 Every subcommand is a pair ``add_<name>(subparsers)`` / ``run_<name>(args)``, one module per
-group of commands (``simulate``, ``experiments``, ``learning``, ``dagger``), listed in
-:data:`COMMANDS`; shared option groups live in :mod:`~perimeter_defense.cli.arguments`. A
+group of commands (``simulate``, ``experiments``, ``learning``, ``dagger``, ``finetune``),
+listed in :data:`COMMANDS`; shared option groups live in :mod:`~perimeter_defense.cli.arguments`. A
 :class:`PerimeterDefenseError` (bad input) becomes a one-line message on stderr and exit
 code 2; no traceback is shown for a user mistake.
 """
@@ -36,6 +36,7 @@ from perimeter_defense.cli.experiments import (
     run_evaluate,
     run_reproduce,
 )
+from perimeter_defense.cli.finetune import add_finetune, run_finetune
 from perimeter_defense.cli.learning import add_generate, add_train, run_generate, run_train
 from perimeter_defense.cli.simulate import add_simulate, run_simulate
 from perimeter_defense.errors import PerimeterDefenseError
@@ -53,6 +54,7 @@ COMMANDS: dict[str, Command] = {
     "generate": (add_generate, run_generate),
     "train": (add_train, run_train),
     "dagger": (add_dagger, run_dagger),
+    "finetune": (add_finetune, run_finetune),
 }
 
 
