@@ -127,3 +127,23 @@ def test_khop_reaches_further_with_more_hops():
 def test_bad_perception_settings_are_rejected(kwargs):
     with pytest.raises(PerimeterDefenseError):
         PerceptionConfig(**kwargs)
+
+
+def test_the_graph_shift_is_one_normalisation_dense_and_sparse():
+    """D^-1/2 A D^-1/2, the same on the dense path, the sparse path and the learning inputs."""
+    from scipy import sparse
+
+    from perimeter_defense.sim.spatial import normalised_shift
+
+    rng = np.random.default_rng(0)
+    a = (rng.random((2, 12, 12)) < 0.25).astype(float)
+    a = np.maximum(a, np.swapaxes(a, 1, 2))
+    a[:, np.arange(12), np.arange(12)] = 0
+    a[0, 3, :] = a[0, :, 3] = 0  # a defender alone: a zero row
+    dense = normalised_shift(a)
+    assert np.allclose(dense, np.swapaxes(dense, 1, 2)) and not dense[0, 3].any()
+    assert np.abs(np.linalg.eigvalsh(dense)).max() <= 1 + 1e-12
+    block = sparse.csr_array(sparse.block_diag([a[0], a[1]]))
+    block.sort_indices()
+    assert np.allclose(normalised_shift(block).toarray()[:12, :12], dense[0])
+    assert np.allclose(normalised_shift(block).toarray()[12:, 12:], dense[1])

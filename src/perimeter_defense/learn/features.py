@@ -31,6 +31,7 @@ from perimeter_defense.errors import PerimeterDefenseError
 from perimeter_defense.sim.game import Game
 from perimeter_defense.sim.perception import Observation, PerceptionConfig, observe
 from perimeter_defense.sim.solver import solve_pairs
+from perimeter_defense.sim.spatial import normalised_shift
 
 #: Status of a defender in a demonstration.
 LABELLED, NO_TARGET, NOT_A_CANDIDATE, DEAD = 0, 1, 2, 3
@@ -260,9 +261,7 @@ def shift_from_neighbours(neighbour_index: np.ndarray, neighbour_mask: np.ndarra
     bi, ni, ki = np.nonzero(neighbour_mask)
     adjacency[bi, ni, neighbour_index[bi, ni, ki]] = 1.0
     adjacency = np.maximum(adjacency, np.swapaxes(adjacency, 1, 2))
-    degree = adjacency.sum(-1)
-    inv_sqrt = np.where(degree > 0, 1.0 / np.sqrt(np.maximum(degree, 1e-12)), 0.0)
-    return (inv_sqrt[:, :, None] * adjacency * inv_sqrt[:, None, :]).astype(np.float32)
+    return normalised_shift(adjacency).astype(np.float32)
 
 
 def perceive_as(game: Game, perception: PerceptionConfig) -> Observation:

@@ -265,10 +265,7 @@ def communication_graph(
         bi, ni, _ = np.nonzero(valid)
         adjacency[bi, ni, order[valid]] = 1.0
         adjacency = np.maximum(adjacency, np.swapaxes(adjacency, 1, 2))
-    degree = adjacency.sum(-1)
-    inv_sqrt = np.where(degree > 0, 1.0 / np.sqrt(np.maximum(degree, 1e-12)), 0.0)
-    shift = inv_sqrt[:, :, None] * adjacency * inv_sqrt[:, None, :]
-    return neighbours, mask, adjacency, shift
+    return neighbours, mask, adjacency, spatial.normalised_shift(adjacency)
 
 
 def candidate_slots(

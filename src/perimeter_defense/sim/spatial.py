@@ -214,12 +214,27 @@ def neighbour_graph(
     adjacency.sum_duplicates()
     adjacency.data[:] = 1.0
     adjacency.sort_indices()
-    degree = np.diff(adjacency.indptr).astype(float)
-    inv_sqrt = np.where(degree > 0, 1.0 / np.sqrt(np.maximum(degree, 1e-12)), 0.0)
-    shift = adjacency.copy()
-    row_of = np.repeat(np.arange(size), np.diff(adjacency.indptr))
-    shift.data = inv_sqrt[row_of] * adjacency.data * inv_sqrt[adjacency.indices]
-    return neighbours, mask, adjacency, shift
+    return neighbours, mask, adjacency, normalised_shift(adjacency)
+
+
+def normalised_shift(adjacency):
+    """The graph shift operator ``D^-1/2 A D^-1/2`` of a symmetric 0/1 adjacency: dense
+    ``(B, N, N)`` (each game's own) or a ``scipy.sparse`` CSR array with sorted indices.
+    Its eigenvalues lie in ``[-1, 1]``, so ``S^k X`` stays bounded whatever the team size; a
+    defender without neighbours gets a zero row."""
+    if sparse.issparse(adjacency):
+        degree = np.asarray(adjacency.sum(1)).ravel().astype(float)
+        inv_sqrt = _inverse_sqrt(degree)
+        shift = adjacency.copy().astype(float)
+        row_of = np.repeat(np.arange(adjacency.shape[0]), np.diff(adjacency.indptr))
+        shift.data = inv_sqrt[row_of] * shift.data * inv_sqrt[adjacency.indices]
+        return shift
+    inv_sqrt = _inverse_sqrt(adjacency.sum(-1))
+    return inv_sqrt[..., :, None] * adjacency * inv_sqrt[..., None, :]
+
+
+def _inverse_sqrt(degree: np.ndarray) -> np.ndarray:
+    return np.where(degree > 0, 1.0 / np.sqrt(np.maximum(degree, 1e-12)), 0.0)
 
 
 # ----------------------------------------------------------------------------------------
