@@ -53,3 +53,27 @@ def test_opponents_equal_the_games_dense_search(strategy, seed):
         got = opponents(game, targets)
     live = game.intruder_alive
     np.testing.assert_array_equal(np.where(live, got, -1), np.where(live, ref, -1))
+
+
+def test_the_kernels_perception_is_an_observation_without_its_graphs():
+    """One observation type: the kernel returns the simulator's Observation (its per-defender
+    arrays), and asking it for what only observe builds is a clear error."""
+    from perimeter_defense.env.kernels import perceive
+    from perimeter_defense.errors import PerimeterDefenseError
+    from perimeter_defense.sim.game import Game
+    from perimeter_defense.sim.perception import Observation, PerceptionConfig
+    from perimeter_defense.sim.scenarios import sample_scenario
+
+    game = Game(sample_scenario(6, seed=2))
+    obs = perceive(
+        game.defenders,
+        game.intruders,
+        game.radius,
+        game.defender_alive,
+        game.intruder_alive,
+        PerceptionConfig(),
+    )
+    assert isinstance(obs, Observation)
+    for name in ("sensed", "adjacency", "graph"):
+        with pytest.raises(PerimeterDefenseError, match="per-defender arrays only"):
+            getattr(obs, name)

@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from perimeter_defense.env.kernels import Perception, opponents, perceive
+from perimeter_defense.env.kernels import opponents, perceive
 from perimeter_defense.env.layout import (
     action_mask,
     flat_size,
@@ -50,6 +50,7 @@ from perimeter_defense.sim.game import (
 )
 from perimeter_defense.sim.geometry import wrap_angle
 from perimeter_defense.sim.outcome import CAPTURED, INTRUDED, Snapshot
+from perimeter_defense.sim.perception import Observation
 from perimeter_defense.sim.scenarios import Scenario, sample_scenario
 from perimeter_defense.sim.solver import solve_pairs
 
@@ -136,7 +137,7 @@ class BatchedEnv:
         self.config: GameConfig = self.options.game_config
         self._rng = np.random.default_rng(seed)
         self._game: Game | None = None
-        self._perception: Perception | None = None
+        self._perception: Observation | None = None
 
     def intruder_shapes(self) -> dict[str, tuple[int, ...]]:
         """Shape of each entry of an intruder's observation (``layout``)."""
@@ -345,7 +346,7 @@ class BatchedEnv:
         return np.where(game.intruder_alive, azimuth, np.nan)
 
     # -- views ----------------------------------------------------------------------------
-    def perception(self) -> Perception:
+    def perception(self) -> Observation:
         """Every defender's perception at the current state (``kernels.perceive``), cached."""
         if self._perception is None:
             g = self.game

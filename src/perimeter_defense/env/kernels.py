@@ -12,7 +12,6 @@ the sizes where the simulator goes sparse the environments call the simulator in
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numba
 import numpy as np
@@ -20,29 +19,11 @@ import numpy as np
 from perimeter_defense.sim.perception import (
     SPARSE_PAIRS_ABOVE,
     SPARSE_PERCEPTION_ABOVE,
+    Observation,
     PerceptionConfig,
     sparse_path,
 )
 from perimeter_defense.sim.solver import solve_relative
-
-
-@dataclass
-class Perception:
-    """What the environments read from a defender's perception (see ``sim.perception``).
-
-    Shapes:
-        candidates ``(B, N, F_A)`` int64 (clockwise, ``-1`` padded), candidate_mask
-        ``(B, N, F_A)`` bool, intruder_features ``(B, N, F_A, 3)``, neighbours ``(B, N, F_D)``
-        int64 (nearest first, ``-1`` padded), neighbour_mask ``(B, N, F_D)`` bool,
-        defender_features ``(B, N, F_D, 3)``.
-    """
-
-    candidates: np.ndarray
-    candidate_mask: np.ndarray
-    intruder_features: np.ndarray
-    neighbours: np.ndarray
-    neighbour_mask: np.ndarray
-    defender_features: np.ndarray
 
 
 def perceive(
@@ -53,8 +34,10 @@ def perceive(
     intruder_alive: np.ndarray,
     config: PerceptionConfig,
     game=None,
-) -> Perception:
-    """Perception of every defender; equal to :func:`~perimeter_defense.sim.perception.observe`.
+) -> Observation:
+    """Perception of every defender: the per-defender arrays of
+    :func:`~perimeter_defense.sim.perception.observe`'s :class:`Observation`, equal to them
+    (neighbour slots ``-1`` padded), without its sensed sets and graphs.
 
     ``game``: the :class:`~perimeter_defense.sim.game.Game` holding these arrays; above the
     size where perception goes sparse its own ``observation()`` is used instead.
@@ -64,7 +47,7 @@ def perceive(
     fa, fd = config.n_intruder_features, config.n_defender_features
     if game is not None and sparse_path(n * m, SPARSE_PERCEPTION_ABOVE):
         obs = game.observation()
-        return Perception(
+        return Observation(
             obs.candidates,
             obs.candidate_mask,
             obs.intruder_features,
@@ -72,7 +55,7 @@ def perceive(
             obs.neighbour_mask,
             obs.defender_features,
         )
-    out = Perception(
+    out = Observation(
         np.full((b, n, fa), -1, dtype=np.int64),
         np.zeros((b, n, fa), dtype=np.bool_),
         np.zeros((b, n, fa, 3)),

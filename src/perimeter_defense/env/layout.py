@@ -38,16 +38,15 @@ entries, so a masked policy can read it back from the vector as well as from ``i
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 
-from perimeter_defense.sim.perception import PerceptionConfig
+from perimeter_defense.sim.perception import Observation, PerceptionConfig
 
 OBSERVATION_TYPES = ("dict", "flat")
 
-#: Either perception: ``sim.perception.Observation`` or the environments' ``kernels.Perception``.
-Perceived = Any
+#: A perception: :class:`~perimeter_defense.sim.perception.Observation`, whole or its
+#: per-defender arrays alone (the environments' kernel).
+Perceived = Observation
 
 
 def entry_shapes(
@@ -108,7 +107,7 @@ def observation_arrays(
     features = obs.intruder_features.astype(np.float32)
     np.clip(features[..., 0], -np.pi, np.pi, out=features[..., 0])
     mask = obs.candidate_mask
-    out = {"intruders": features, "intruder_mask": mask.astype(np.int8)}
+    out: dict[str, np.ndarray] = {"intruders": features, "intruder_mask": mask.astype(np.int8)}
     if targets is not None:
         hit = mask & (obs.candidates == targets[..., None]) & (targets[..., None] >= 0)
         out["target_mask"] = hit.astype(np.int8)

@@ -140,10 +140,20 @@ class Observation:
     def team_size(self) -> int:
         return int(self.candidates.shape[1])
 
+    def _built(self, key: str):
+        """What :func:`observe` kept to build the lazy arrays; an observation made of the six
+        per-defender arrays alone (the environments' kernel) has none of it."""
+        if key not in self._store and "graph" not in self._store:
+            raise PerimeterDefenseError(
+                "this observation holds the per-defender arrays only (candidates and"
+                " neighbours); sensed sets and graphs come from sim.perception.observe"
+            )
+        return self._store[key]
+
     @property
     def sensed(self) -> np.ndarray:
         if "sensed" not in self._store:
-            self._store["sensed"] = sensed_intruders(*self._store["sensing_inputs"])[0]
+            self._store["sensed"] = sensed_intruders(*self._built("sensing_inputs"))[0]
         return self._store["sensed"]
 
     @property
@@ -161,13 +171,13 @@ class Observation:
     @property
     def graph(self) -> sparse.csr_array:
         if "graph" not in self._store:
-            self._store["graph"] = _block_sparse(self._store["adjacency"])
+            self._store["graph"] = _block_sparse(self._built("adjacency"))
         return self._store["graph"]
 
     @property
     def shift_graph(self) -> sparse.csr_array:
         if "shift_graph" not in self._store:
-            self._store["shift_graph"] = _block_sparse(self._store["shift"])
+            self._store["shift_graph"] = _block_sparse(self._built("shift"))
         return self._store["shift_graph"]
 
     @property
