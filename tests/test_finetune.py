@@ -118,3 +118,4 @@ def test_the_command_line_runs_and_records_its_settings(tmp_path, capsys):
     record = json.loads((out / "config.json").read_text())
     assert record["config"]["sizes"] == [4] and record["config"]["checkpoint"] == SHIPPED
     assert "1 iterations" in capsys.readouterr().out
+    assert (out / "curve.png").read_bytes()[:4] == b"\x89PNG"

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 from dataclasses import fields
+from pathlib import Path
 
 from perimeter_defense.cli.arguments import (
     add_list_option,
@@ -12,6 +13,9 @@ from perimeter_defense.cli.arguments import (
     positive_int,
     seed_int,
 )
+
+#: The learning curve the command draws into the run folder.
+CURVE_FILE = "curve.png"
 
 
 def add_finetune(sub: argparse._SubParsersAction) -> None:
@@ -24,8 +28,8 @@ def add_finetune(sub: argparse._SubParsersAction) -> None:
         description="Plays the network's own games by a sample of its softmax (gnn-sampled's"
         " decoding), each scenario several times, and moves it toward the choices of the games"
         " that caught more than their scenario's mean, staying near the imitation network (a KL"
-        " term). Writes config.json, model.pt, state.pt and log.json into the run folder;"
-        " rerunning the same command resumes after the last finished iteration.",
+        " term). Writes config.json, model.pt, state.pt, log.json and curve.png into the run"
+        " folder; rerunning the same command resumes after the last finished iteration.",
     )
     p.add_argument("--out", required=True, help="run folder (required)")
     p.add_argument(
@@ -89,5 +93,8 @@ def run_finetune(args: argparse.Namespace) -> int:
     from perimeter_defense.learn.finetune import MODEL_FILE, finetune
 
     history = finetune(config, args.out, log=lambda line: print(line, flush=True))
-    print(f"{len(history)} iterations; network in {args.out}/{MODEL_FILE}")
+    from perimeter_defense.experiments.learning_curves import finetune_curve
+
+    finetune_curve(history, Path(args.out) / CURVE_FILE)
+    print(f"{len(history)} iterations; network in {args.out}/{MODEL_FILE}, curve {CURVE_FILE}")
     return 0
