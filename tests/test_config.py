@@ -31,6 +31,7 @@ def _required(command: str) -> list[str]:
         "generate": ["--samples", "1", "--out", "x"],
         "train": ["--data", "d", "--out", "x"],
         "dagger": ["--out", "x"],
+        "finetune": ["--out", "x"],
     }.get(command, [])
 
 

@@ -118,46 +118,58 @@ def add_list_option(
     )
 
 
-def add_game_options(parser: argparse.ArgumentParser) -> None:
-    """Rules of the game and the scenario family, shared by simulate, evaluate, generate."""
+def _rule_options() -> dict[str, dict[str, Any]]:
+    """The options of the game's rules, each declared once: flag -> ``add_argument`` keywords.
+    Defaults stay None, so a preset's values apply unless an option is given; the help shows
+    the value each option takes under the default preset."""
     from perimeter_defense.sim.game import INTRUDER_STRATEGIES
     from perimeter_defense.sim.scenarios import SCENARIOS
 
+    return {
+        "--intruder-strategy": dict(
+            choices=INTRUDER_STRATEGIES, help="intruders' strategy (default: matched)"
+        ),
+        "--scenario-family": dict(
+            choices=tuple(SCENARIOS),
+            help="initial configurations (default: paper; annulus under --preset calibrated)",
+        ),
+        "--dt": dict(type=finite_float, help="time step in s (default: 0.01)"),
+        "--capture-radius": dict(type=finite_float, help="capture radius eps in m (default: 0.02)"),
+        "--speed-ratio": dict(type=finite_float, help="nu = v_A / v_D (default: 1)"),
+        "--t-max": dict(type=finite_float, help="horizon in s (default: 20 R / v_A)"),
+        "--defender-dynamics": dict(
+            choices=("point", "quadrotor"),
+            help="ideal points on the dome, or RotorPy quadrotors tracking them "
+            "(needs the robot extra; default: point)",
+        ),
+        "--n-intruder-features": dict(
+            type=positive_int, help="N_A^f, intruders sensed per defender (default: 10)"
+        ),
+    }
+
+
+def add_rule_options(group: Any, *flags: str) -> None:
+    """Add the named rule options (:func:`_rule_options`) to ``group``."""
+    options = _rule_options()
+    for flag in flags:
+        group.add_argument(flag, default=None, **options[flag])
+
+
+def add_game_options(parser: argparse.ArgumentParser) -> None:
+    """Rules of the game and the scenario family, shared by simulate, evaluate, generate."""
     # defaults stay None here, so a preset's values apply unless an option is given; the help
     # shows the value each option takes under the default preset
     g = parser.add_argument_group("game")
     add_preset_option(g)
-    g.add_argument(
+    add_rule_options(
+        g,
         "--intruder-strategy",
-        default=None,
-        choices=INTRUDER_STRATEGIES,
-        help="intruders' strategy (default: matched)",
-    )
-    g.add_argument(
         "--scenario-family",
-        default=None,
-        choices=tuple(SCENARIOS),
-        help="initial configurations (default: paper; annulus under --preset calibrated)",
-    )
-    g.add_argument("--dt", type=finite_float, default=None, help="time step in s (default: 0.01)")
-    g.add_argument(
+        "--dt",
         "--capture-radius",
-        type=finite_float,
-        default=None,
-        help="capture radius eps in m (default: 0.02)",
-    )
-    g.add_argument(
-        "--speed-ratio", type=finite_float, default=None, help="nu = v_A / v_D (default: 1)"
-    )
-    g.add_argument(
-        "--t-max", type=finite_float, default=None, help="horizon in s (default: 20 R / v_A)"
-    )
-    g.add_argument(
+        "--speed-ratio",
+        "--t-max",
         "--defender-dynamics",
-        default=None,
-        choices=("point", "quadrotor"),
-        help="ideal points on the dome, or RotorPy quadrotors tracking them "
-        "(needs the robot extra; default: point)",
     )
     from perimeter_defense.policies.registry import POLICIES, policy_spec
 

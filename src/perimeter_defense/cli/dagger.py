@@ -10,6 +10,7 @@ from dataclasses import fields
 from perimeter_defense.cli.arguments import (
     add_overwrite_option,
     add_preset_option,
+    add_rule_options,
     build_rules,
     check_output_suffix,
     finite_float,
@@ -261,30 +262,14 @@ def add_dagger(sub: argparse._SubParsersAction) -> None:
     add_overwrite_option(p, "another recipe's run in --out (its config.json, rounds and logs)")
     g = p.add_argument_group("game")
     add_preset_option(g)
-    g.add_argument(
+    add_rule_options(
+        g,
         "--scenario-family",
-        default=None,
-        choices=("paper", "annulus"),
-        help="initial configurations (default: paper; annulus under --preset calibrated)",
-    )
-    g.add_argument(
         "--n-intruder-features",
-        type=positive_int,
-        default=None,
-        help="N_A^f, intruders sensed per defender (default: 10)",
-    )
-    g.add_argument(
-        "--speed-ratio", type=finite_float, default=None, help="nu = v_A / v_D (default: 1)"
-    )
-    g.add_argument(
+        "--speed-ratio",
         "--capture-radius",
-        type=finite_float,
-        default=None,
-        help="capture radius eps in m (default: 0.02)",
-    )
-    g.add_argument("--dt", type=finite_float, default=None, help="time step in s (default: 0.01)")
-    g.add_argument(
-        "--t-max", type=finite_float, default=None, help="horizon in s (default: 20 R / v_A)"
+        "--dt",
+        "--t-max",
     )
 
 

@@ -10,6 +10,7 @@ from perimeter_defense.cli.arguments import (
     add_execution_options,
     add_overwrite_option,
     add_preset_option,
+    add_rule_options,
     build_rules,
     check_output_suffix,
     finite_float,
@@ -65,22 +66,9 @@ def add_generate(sub: argparse._SubParsersAction) -> None:
         default=2000,
         help="states per shard file (default: 2000)",
     )
-    p.add_argument(
-        "--scenario-family",
-        default=None,
-        choices=("paper", "annulus"),
-        help="initial configurations (default: paper; annulus under --preset calibrated)",
-    )
+    add_rule_options(p, "--scenario-family")
     add_preset_option(p)
-    p.add_argument(
-        "--n-intruder-features",
-        type=positive_int,
-        default=None,
-        help="N_A^f, intruders sensed per defender (default: 10)",
-    )
-    p.add_argument(
-        "--speed-ratio", type=finite_float, default=None, help="nu = v_A / v_D (default: 1)"
-    )
+    add_rule_options(p, "--n-intruder-features", "--speed-ratio")
     p.add_argument(
         "--expert-sees",
         choices=("all", "candidates"),
