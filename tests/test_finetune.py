@@ -119,3 +119,18 @@ def test_the_command_line_runs_and_records_its_settings(tmp_path, capsys):
     assert record["config"]["sizes"] == [4] and record["config"]["checkpoint"] == SHIPPED
     assert "1 iterations" in capsys.readouterr().out
     assert (out / "curve.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_fresh_starts_from_new_weights_of_the_checkpoints_architecture(tmp_path):
+    config = FinetuneConfig(**{**TINY.to_json(), "iterations": 1, "fresh": True, "kl_weight": 0.0})
+    ft.finetune(config, tmp_path, log=None)
+    trained, _ = load_coord(tmp_path / "model.pt")
+    start, _ = load_coord(SHIPPED)
+    assert trained.config == start.config
+    distance = sum(
+        float((x - y).abs().max())
+        for x, y in zip(trained.state_dict().values(), start.state_dict().values())
+    )
+    assert distance > 1.0  # fresh weights, not one small step from the checkpoint's
+    with pytest.raises(PerimeterDefenseError, match="fresh"):
+        FinetuneConfig(checkpoint=SHIPPED, fresh="yes")

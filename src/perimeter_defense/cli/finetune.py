@@ -78,6 +78,12 @@ def add_finetune(sub: argparse._SubParsersAction) -> None:
         help=f"steps between two decisions (default: {d.replan_every}, gnn's 10 Hz)",
     )
     p.add_argument("--seed", type=seed_int, default=d.seed, help=f"seed (default: {d.seed})")
+    p.add_argument(
+        "--fresh",
+        action="store_true",
+        help="start from fresh weights of the checkpoint's architecture: RL from scratch"
+        " (pair it with --kl-weight 0; default: the checkpoint's weights)",
+    )
 
 
 def run_finetune(args: argparse.Namespace) -> int:

@@ -192,6 +192,10 @@ def _finetune(config: FinetuneConfig, out: Path, log: Callable[[str], None]) -> 
             )
     reference, meta = load_coord(config.checkpoint)
     model, _ = load_coord(config.checkpoint)
+    if config.fresh:
+        torch.manual_seed(config.seed)
+        model = CoordinationNetwork(reference.config)
+        model.eval()
     for p in reference.parameters():
         p.requires_grad_(False)
     optimiser = torch.optim.Adam(model.parameters(), lr=config.lr)

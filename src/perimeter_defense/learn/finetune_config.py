@@ -37,7 +37,10 @@ class FinetuneConfig:
     replan_every: int = 10
     """Steps between two decisions (``gnn``'s 10 Hz)."""
     seed: int = 0
-    """Seed of the scenarios and the noise."""
+    """Seed of the scenarios, the noise and (``fresh``) the initial weights."""
+    fresh: bool = False
+    """Start from fresh weights of the checkpoint's architecture instead of its own: RL from
+    scratch (set ``kl_weight`` to 0, or it pulls toward the checkpoint)."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "sizes", tuple(self.sizes))
@@ -82,6 +85,8 @@ class FinetuneConfig:
             ):
                 kind = "positive" if positive else "non-negative"
                 raise PerimeterDefenseError(f"{name} must be a {kind} finite number; got {value!r}")
+        if not isinstance(self.fresh, bool):
+            raise PerimeterDefenseError(f"fresh must be true or false; got {self.fresh!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise PerimeterDefenseError(f"seed must be a non-negative integer; got {self.seed!r}")
 
