@@ -119,6 +119,12 @@ def test_fused_inference_follows_new_weights():
             p.mul_(1.5)
         ref = model(**x.torch())
     np.testing.assert_allclose(model.decide(**x.torch()).numpy(), ref.numpy(), atol=1e-4)
+    # a parameter replaced by a new tensor (not changed in place) is seen too
+    edge = model.edge[0][0]
+    edge.weight = torch.nn.Parameter(torch.randn_like(edge.weight))
+    with torch.no_grad():
+        ref = model(**x.torch())
+    np.testing.assert_allclose(model.decide(**x.torch()).numpy(), ref.numpy(), atol=1e-4)
 
 
 def test_shipped_network_decides_the_same_on_both_paths():

@@ -408,7 +408,12 @@ class CoordinationNetwork(nn.Module):
         """Per message round, the pieces of its layers that :meth:`decide` multiplies by, as
         contiguous (transposed) tensors, the edge and update layers folded where they are
         linear in a row; kept until a parameter changes (its version counter moves)."""
-        key = tuple((id(p), p._version) for p in self.parameters())
+        slots = self.__dict__.get("_parameter_slots")
+        if slots is None:  # walking the modules costs about 1 ms a call: once
+            slots = [(m._parameters, n) for m in self.modules() for n in m._parameters]
+            object.__setattr__(self, "_parameter_slots", slots)
+        # a parameter replaced by a new tensor or changed in place (a version bump) shows here
+        key = tuple((id(t), t._version) for t in (table[n] for table, n in slots))
         cached = getattr(self, "_round_cache", None)
         if cached is not None and cached[0] == key:
             return cached[1]
