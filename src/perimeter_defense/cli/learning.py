@@ -1,5 +1,6 @@
 """``generate`` and ``train``: demonstrations from the expert, and the paper's networks
-trained on them (``dagger``, the coordination network's training, is in :mod:`.dagger`)."""
+trained on them (``dagger``, the coordination network's training, is in
+:mod:`perimeter_defense.cli.dagger`)."""
 
 from __future__ import annotations
 

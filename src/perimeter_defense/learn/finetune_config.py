@@ -1,4 +1,5 @@
-"""The recipe of a fine-tune (:mod:`.finetune`), checked before PyTorch is imported."""
+"""The recipe of a fine-tune (:mod:`perimeter_defense.learn.finetune`), checked before
+PyTorch is imported."""
 
 from __future__ import annotations
 
