@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -160,18 +161,9 @@ class NoCommunicationPolicy(CoordinationPolicy):
 
     name = "mlp"
 
-    def __init__(
-        self,
-        checkpoint: str | os.PathLike | None = None,
-        allow_hold: bool = False,
-        commit: bool = False,
-        threads: int | None = 1,
-        decide_every: int | None = None,
-        temperature: float = 0.0,
-    ) -> None:
-        if checkpoint is None:
-            checkpoint = default_checkpoint("mlp")
-        super().__init__(checkpoint, allow_hold, commit, threads, decide_every, temperature)
+    def __init__(self, checkpoint: str | os.PathLike | None = None, **options: Any) -> None:
+        """As :class:`CoordinationPolicy`; the default checkpoint is the shipped ``mlp.pt``."""
+        super().__init__(checkpoint or default_checkpoint("mlp"), **options)
         if self.model.config.use_messages:
             raise PerimeterDefenseError(
                 f"checkpoint {str(self.checkpoint)!r} communicates; mlp needs --no-messages"
