@@ -42,3 +42,18 @@ def check_positive(name: str, value: float) -> None:
     """Raise unless ``value`` is a finite number greater than zero."""
     if not np.isfinite(value) or value <= 0:
         raise PerimeterDefenseError(f"{name} must be a positive finite number; got {value!r}")
+
+
+def check_number(name: str, value: object, positive: bool = False) -> float:
+    """``value`` as a float once it is a real number (not a bool), finite and at least zero
+    (above zero with ``positive``); else raise naming it."""
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, int | float)
+        or not np.isfinite(value)
+        or value < 0
+        or (positive and value == 0)
+    ):
+        kind = "positive" if positive else "non-negative"
+        raise PerimeterDefenseError(f"{name} must be a {kind} finite number; got {value!r}")
+    return float(value)

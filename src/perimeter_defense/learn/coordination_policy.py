@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from perimeter_defense.errors import PerimeterDefenseError
+from perimeter_defense.errors import PerimeterDefenseError, check_number
 from perimeter_defense.learn.coordination import load_coord
 from perimeter_defense.learn.coordination_inputs import CoordInputs, coord_inputs
 from perimeter_defense.learn.paths import default_checkpoint
@@ -57,14 +57,7 @@ class CoordinationPolicy(Policy):
         decide_every: int | None = None,
         temperature: float = 0.0,
     ) -> None:
-        if (
-            isinstance(temperature, bool)
-            or not isinstance(temperature, (int, float))
-            or not 0 <= temperature < float("inf")
-        ):
-            raise PerimeterDefenseError(
-                f"temperature must be a finite number >= 0; got {temperature!r}"
-            )
+        temperature = check_number("temperature", temperature)
         if decide_every is not None and (
             isinstance(decide_every, bool) or not isinstance(decide_every, int) or decide_every < 1
         ):
@@ -79,7 +72,7 @@ class CoordinationPolicy(Policy):
         self.allow_hold = allow_hold
         self.commit = commit
         self.decide_every = decide_every
-        self.temperature = float(temperature)
+        self.temperature = temperature
         self._noise_key = 0
         self.previous: np.ndarray | None = None
         self._last: tuple[np.ndarray, np.ndarray, int] | None = None

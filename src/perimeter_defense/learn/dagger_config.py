@@ -11,7 +11,7 @@ import math
 from dataclasses import dataclass, fields, replace
 from typing import TYPE_CHECKING, Any
 
-from perimeter_defense.errors import PerimeterDefenseError
+from perimeter_defense.errors import PerimeterDefenseError, check_number
 from perimeter_defense.learn.coordination_inputs import EXPERT_SEES, LENGTHS
 from perimeter_defense.sim.perception import CANDIDATE_ORDERS
 from perimeter_defense.sim.rules import Rules
@@ -189,15 +189,7 @@ class DaggerConfig:
             raise PerimeterDefenseError(
                 f"keep_bonus must be a number in [0, 100] seconds; got {self.keep_bonus!r}"
             )
-        if (
-            not isinstance(self.rollout_temperature, int | float)
-            or isinstance(self.rollout_temperature, bool)
-            or not 0 <= self.rollout_temperature < math.inf
-        ):
-            raise PerimeterDefenseError(
-                "rollout_temperature must be a finite number >= 0; got"
-                f" {self.rollout_temperature!r}"
-            )
+        check_number("rollout_temperature", self.rollout_temperature)
         for name in ("lr", "sigma"):
             value = getattr(self, name)
             if not isinstance(value, int | float) or not math.isfinite(value) or value <= 0:

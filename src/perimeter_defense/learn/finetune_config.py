@@ -3,11 +3,10 @@ PyTorch is imported."""
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass
 from typing import Any
 
-from perimeter_defense.errors import PerimeterDefenseError
+from perimeter_defense.errors import PerimeterDefenseError, check_number
 
 #: Most iterations, games per scenario and scenarios of one run (a larger count is a typo).
 MAX_ITERATIONS = 100_000
@@ -76,16 +75,7 @@ class FinetuneConfig:
                 f" got {self.scenarios} x {self.rollouts}"
             )
         for name, positive in (("lr", True), ("temperature", True), ("kl_weight", False)):
-            value = getattr(self, name)
-            if (
-                isinstance(value, bool)
-                or not isinstance(value, int | float)
-                or not math.isfinite(value)
-                or value < 0
-                or (positive and value == 0)
-            ):
-                kind = "positive" if positive else "non-negative"
-                raise PerimeterDefenseError(f"{name} must be a {kind} finite number; got {value!r}")
+            check_number(name, getattr(self, name), positive)
         if not isinstance(self.fresh, bool):
             raise PerimeterDefenseError(f"fresh must be true or false; got {self.fresh!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
