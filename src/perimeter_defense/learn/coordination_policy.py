@@ -14,7 +14,7 @@ import numpy as np
 import torch
 
 from perimeter_defense.errors import PerimeterDefenseError, check_number
-from perimeter_defense.learn.coordination import load_coord
+from perimeter_defense.learn.coordination import CoordinationNetwork, load_coord
 from perimeter_defense.learn.coordination_inputs import CoordInputs, coord_inputs
 from perimeter_defense.learn.paths import default_checkpoint
 from perimeter_defense.policies.base import Policy
@@ -44,6 +44,8 @@ class CoordinationPolicy(Policy):
             fixed for the game (:mod:`~perimeter_defense.policies.sampling`), so a decision
             is kept while the logits hold and defenders that rank alike split between alike
             intruders. Nothing is exchanged for it.
+        network: play this network, held in memory (a training run's), instead of loading
+            ``checkpoint``.
     """
 
     name = "gnn"
@@ -56,6 +58,7 @@ class CoordinationPolicy(Policy):
         threads: int | None = 1,
         decide_every: int | None = None,
         temperature: float = 0.0,
+        network: CoordinationNetwork | None = None,
     ) -> None:
         temperature = check_number("temperature", temperature)
         if decide_every is not None and (
@@ -66,9 +69,13 @@ class CoordinationPolicy(Policy):
             )
         if threads is not None:
             torch.set_num_threads(threads)
-        path = Path(checkpoint) if checkpoint is not None else default_checkpoint("gnn")
-        self.model, self.meta = load_coord(path)
-        self.checkpoint = path
+        if network is not None:
+            self.model, self.checkpoint = network, Path("<in memory>")
+            self.meta: dict = {}
+        else:
+            path = Path(checkpoint) if checkpoint is not None else default_checkpoint("gnn")
+            self.model, self.meta = load_coord(path)
+            self.checkpoint = path
         self.allow_hold = allow_hold
         self.commit = commit
         self.decide_every = decide_every

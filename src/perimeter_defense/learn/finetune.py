@@ -21,6 +21,7 @@ iteration (its network, optimiser and log are written atomically after each one)
 
 from __future__ import annotations
 
+import copy
 import json
 import time
 from collections.abc import Callable
@@ -65,13 +66,7 @@ class _RecordingPolicy(CoordinationPolicy):
     name = "gnn-sampled"
 
     def __init__(self, model: CoordinationNetwork, temperature: float) -> None:
-        self.model, self.meta = model, {}
-        self.checkpoint = Path("<in memory>")
-        self.allow_hold, self.commit, self.decide_every = False, False, None
-        self.temperature = float(temperature)
-        self._noise_key = 0
-        self.previous = None
-        self._last = None
+        super().__init__(threads=None, temperature=temperature, network=model)
         self.decisions: list[_Decision] = []
         self._fresh: CoordInputs | None = None
 
@@ -191,11 +186,11 @@ def _finetune(config: FinetuneConfig, out: Path, log: Callable[[str], None]) -> 
                 f"{str(out)!r} holds a fine-tune of other settings; use another --out"
             )
     reference, meta = load_coord(config.checkpoint)
-    model, _ = load_coord(config.checkpoint)
     if config.fresh:
         torch.manual_seed(config.seed)
-        model = CoordinationNetwork(reference.config)
-        model.eval()
+        model = CoordinationNetwork(reference.config).eval()
+    else:
+        model = copy.deepcopy(reference)
     for p in reference.parameters():
         p.requires_grad_(False)
     optimiser = torch.optim.Adam(model.parameters(), lr=config.lr)
