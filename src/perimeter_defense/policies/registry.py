@@ -98,6 +98,27 @@ class PolicySpec:
 #: project's seeds 30000+ at N = 40 and 1000; the study in the documentation).
 SAMPLING_TEMPERATURE = 0.25
 
+#: The learned coordination policies (imported on first use), and their sampled variants.
+_GNN = PolicySpec(
+    "perimeter_defense.learn.coordination_policy:CoordinationPolicy",
+    checkpoint="coordination",
+    replan_every=10,
+    perception="wide",
+    stands_in_for="gnn",
+)
+_MLP = replace(
+    _GNN,
+    factory="perimeter_defense.learn.coordination_policy:NoCommunicationPolicy",
+    stands_in_for="mlp",
+)
+
+
+def _sampled(spec: PolicySpec) -> PolicySpec:
+    """``spec`` acting by a sample of its network's softmax: the same network and what it may
+    use, another method than the one it stands in for."""
+    return replace(spec, options=(("temperature", SAMPLING_TEMPERATURE),), stands_in_for=None)
+
+
 #: Policies by name. Re-planning: under equilibrium play a matched pair's payoff stays
 #: constant (paper section 3.5), so the expert's matching and greedy's lowest-payoff choice
 #: change only at a capture or an intrusion, where the game re-plans anyway (a test checks the
@@ -125,40 +146,16 @@ POLICIES: dict[str, PolicySpec | PolicyFactory | str] = {
     "component-matching": PolicySpec(
         ComponentMatchingPolicy, replan_every=10, perception="component"
     ),
-    "gnn": PolicySpec(
-        "perimeter_defense.learn.coordination_policy:CoordinationPolicy",
-        checkpoint="coordination",
-        replan_every=10,
-        perception="wide",
-        stands_in_for="gnn",
-    ),
+    "gnn": _GNN,
     "gnn-paper": PolicySpec(
         "perimeter_defense.learn.learned:PaperGNNPolicy",
         checkpoint="paper",
         perception="nearest",
         paper_method="gnn",
     ),
-    "mlp": PolicySpec(
-        "perimeter_defense.learn.coordination_policy:NoCommunicationPolicy",
-        checkpoint="coordination",
-        replan_every=10,
-        perception="wide",
-        stands_in_for="mlp",
-    ),
-    "gnn-sampled": PolicySpec(
-        "perimeter_defense.learn.coordination_policy:CoordinationPolicy",
-        checkpoint="coordination",
-        replan_every=10,
-        perception="wide",
-        options=(("temperature", SAMPLING_TEMPERATURE),),
-    ),
-    "mlp-sampled": PolicySpec(
-        "perimeter_defense.learn.coordination_policy:NoCommunicationPolicy",
-        checkpoint="coordination",
-        replan_every=10,
-        perception="wide",
-        options=(("temperature", SAMPLING_TEMPERATURE),),
-    ),
+    "mlp": _MLP,
+    "gnn-sampled": _sampled(_GNN),
+    "mlp-sampled": _sampled(_MLP),
     "mlp-paper": PolicySpec(
         "perimeter_defense.learn.learned:PaperMLPPolicy",
         checkpoint="paper",

@@ -143,7 +143,7 @@ class Observation:
     def _built(self, key: str):
         """What :func:`observe` kept to build the lazy arrays; an observation made of the six
         per-defender arrays alone (the environments' kernel) has none of it."""
-        if key not in self._store and "graph" not in self._store:
+        if key not in self._store:
             raise PerimeterDefenseError(
                 "this observation holds the per-defender arrays only (candidates and"
                 " neighbours); sensed sets and graphs come from sim.perception.observe"
