@@ -157,8 +157,6 @@ def add_rule_options(group: Any, *flags: str) -> None:
 
 def add_game_options(parser: argparse.ArgumentParser) -> None:
     """Rules of the game and the scenario family, shared by simulate, evaluate, generate."""
-    # defaults stay None here, so a preset's values apply unless an option is given; the help
-    # shows the value each option takes under the default preset
     g = parser.add_argument_group("game")
     add_preset_option(g)
     add_rule_options(
