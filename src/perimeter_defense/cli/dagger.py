@@ -187,6 +187,22 @@ def add_dagger(sub: argparse._SubParsersAction) -> None:
         f" (default: {d.aim_weight}, none)",
     )
     net.add_argument(
+        "--coverage-weight",
+        type=finite_float,
+        default=d.coverage_weight,
+        help="weight of the team's coverage loss: minus the log of the chance that some"
+        " defender, each sampling its softmax, takes each intruder the labels give a defender"
+        f" (default: {d.coverage_weight}, none)",
+    )
+    net.add_argument(
+        "--coverage-temperature",
+        type=finite_float,
+        default=d.coverage_temperature,
+        metavar="T",
+        help="temperature of the softmax the coverage loss samples (gnn-sampled plays at 0.25;"
+        f" default: {d.coverage_temperature})",
+    )
+    net.add_argument(
         "--validation",
         default=d.validation,
         choices=VALIDATION_SPLITS,

@@ -8,7 +8,10 @@ With ``temperature > 0`` (metres) the targets are soft heading labels: a defende
 pursue a candidate is taught ``softmax(-gap / temperature)`` over its candidates, ``gap`` the
 distance from each candidate's breaching point to the expert target's, so candidates that
 lead the same way (a near tie that a hard label would call wrong) share the credit. With an
-``aim_weight`` the network also regresses the arc to the target's breaching point. Validation
+``aim_weight`` the network also regresses the arc to the target's breaching point. With a
+``coverage_weight`` it is also scored as a team (:func:`coverage_loss`): per-defender labels
+ask each of the dozens of defenders that see an urgent intruder whether it is the one the
+expert sends, which is not a local fact, while the team only needs someone to go. Validation
 holds out whole games (``split="games"``) or random states of the same games (``"states"``,
 optimistic: neighbouring states of one game are nearly alike).
 """
@@ -85,6 +88,49 @@ def soft_targets(
         rows = torch.nonzero(pursue, as_tuple=True)[0][finite]
         out[rows] = torch.cat([soft, torch.zeros(len(rows), 1)], -1)
     return out
+
+
+def coverage_loss(
+    logits: torch.Tensor,
+    label: torch.Tensor,
+    cmask: torch.Tensor,
+    cpos: torch.Tensor,
+    per_state: int,
+    temperature: float,
+) -> torch.Tensor:
+    """The team's coverage loss of a batch of whole states (``per_state`` defenders each).
+
+    Every defender acts by a sample of ``softmax(logits / temperature)`` (``gnn-sampled``'s
+    decoding), independently; an intruder is taken with chance ``1 - prod_d (1 - q_d(j))``
+    over the defenders holding it as a candidate. The loss is the mean of minus the log of
+    that chance over the intruders that the labels give some defender (a labelled slot), so
+    it does not matter who takes an intruder, only that someone does, and a defender spent
+    on an intruder others take is a chance lost elsewhere. An intruder is known by its
+    ground position (``cpos``) within its state: two intruders never share one.
+
+    Shapes: logits ``(T, F + 1)`` (the last: hold), label ``(T,)`` (``-1`` ignored),
+    cmask ``(T, F)``, cpos ``(T, F, 2)``.
+    """
+    t, f = cmask.shape
+    q = torch.softmax(logits / temperature, -1)[:, :f]
+    rows, slots = torch.nonzero(cmask, as_tuple=True)
+    if rows.numel() == 0:
+        return logits.sum() * 0.0
+    # exact keys: the state and the bits of the float32 position
+    xy = cpos[rows, slots].float().contiguous().view(torch.int32).to(torch.int64)
+    keys = torch.stack([rows // per_state, xy[:, 0], xy[:, 1]], 1)
+    _, who = torch.unique(keys, dim=0, return_inverse=True)
+    miss = torch.log1p(-q[rows, slots].clamp(max=1 - 1e-6))
+    log_missed = torch.zeros(int(who.max()) + 1).index_add(0, who, miss)
+    slot_of = torch.full((t, f), -1, dtype=torch.int64)
+    slot_of[rows, slots] = who
+    pursue = (label >= 0) & (label < f)
+    wanted = slot_of[pursue, label[pursue]]
+    wanted = torch.unique(wanted[wanted >= 0])
+    if wanted.numel() == 0:
+        return logits.sum() * 0.0
+    taken = -torch.expm1(log_missed[wanted])
+    return -torch.log(taken.clamp_min(1e-6)).mean()
 
 
 def split(groups: dict, val_fraction: float, seed: int, by: str = "states") -> tuple[dict, dict]:
@@ -176,12 +222,15 @@ def train_model(
     temperature: float = 0.0,
     aim_weight: float = 0.0,
     split_by: str = "states",
+    coverage_weight: float = 0.0,
+    coverage_temperature: float = 0.25,
 ) -> tuple[CoordinationNetwork, dict]:
     """A network trained on ``groups`` (team size -> arrays of :func:`collect`).
 
     A pure function of its arguments: the initial weights come from a generator seeded by
     ``seed`` (the global torch generator is left as it was), and the batch order too.
-    ``temperature`` (metres), ``aim_weight`` and ``split_by``: see the module's docstring.
+    ``temperature`` (metres), ``aim_weight``, ``coverage_weight`` (at
+    ``coverage_temperature``) and ``split_by``: see the module's docstring.
     """
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
@@ -204,7 +253,7 @@ def train_model(
     hist = []
     for ep in range(epochs):
         model.train()
-        t0, losses = time.perf_counter(), []
+        t0, losses, covers = time.perf_counter(), [], []
         for n, idx in chunks(tr, defenders_per_batch, rng):
             x, y = batch_tensors(tr[n], idx)
             if not bool((y >= 0).any()):
@@ -235,6 +284,17 @@ def train_model(
                 outs = model(**x, all_rounds=True)
                 ce = [torch.nn.functional.cross_entropy(o, y, ignore_index=-1) for o in outs]
                 loss = ce[-1] + aux_weight * sum(ce[:-1]) / max(len(ce) - 1, 1)
+            if coverage_weight > 0:
+                cover = coverage_loss(
+                    outs[-1],
+                    y,
+                    x["cmask"],
+                    x["cpos"],
+                    tr[n]["label"].shape[1],
+                    coverage_temperature,
+                )
+                loss = loss + coverage_weight * cover
+                covers.append(float(cover.detach()))
             opt.zero_grad()
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), 5.0)
@@ -244,13 +304,17 @@ def train_model(
         acc, err = validation_scores(model, va)
         mean_loss = float(np.mean(losses)) if losses else float("nan")
         row = {"epoch": ep, "loss": mean_loss, "val_acc": acc}
+        if covers:
+            row["coverage_loss"] = float(np.mean(covers))
         if soft:  # JSON has no NaN: a size without a pursuing defender reads null
             row["val_heading_m"] = {n: (e if np.isfinite(e) else None) for n, e in err.items()}
         hist.append(row)
         if log is None:
             continue
         log(
-            f"  epoch {ep} loss {mean_loss:.4f} val_acc "
+            f"  epoch {ep} loss {mean_loss:.4f}"
+            + (f" coverage {row['coverage_loss']:.4f}" if covers else "")
+            + " val_acc "
             + " ".join(f"{group_tag(n)}:{a:.3f}" for n, a in by_group(acc))
             + (
                 " heading_m " + " ".join(f"{group_tag(n)}:{e:.2f}" for n, e in by_group(err))

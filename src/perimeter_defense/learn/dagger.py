@@ -477,6 +477,8 @@ def _run(
                 temperature=config.label_temperature,
                 aim_weight=config.aim_weight,
                 split_by=config.validation,
+                coverage_weight=config.coverage_weight,
+                coverage_temperature=config.coverage_temperature,
             )
             meta = {
                 **want,

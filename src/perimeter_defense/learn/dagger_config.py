@@ -47,6 +47,8 @@ LATER_FIELDS = {
     "label_window": 2.0,
     "candidates": "distance",
     "rollout_temperature": 0.0,
+    "coverage_weight": 0.0,
+    "coverage_temperature": 0.25,
 }
 #: Seeds of the calibrated games lie this far from the recipe's own.
 CALIBRATED_SEED_OFFSET = 500_000
@@ -154,6 +156,13 @@ class DaggerConfig:
     defender's noise fixed for the game (0: the argmax; ``gnn-sampled`` plays at
     :data:`~perimeter_defense.policies.registry.SAMPLING_TEMPERATURE`), so that the states
     labelled are those of the policy that is played."""
+    coverage_weight: float = 0.0
+    """Weight of the team's coverage loss (0: none): minus the log of the chance that some
+    defender takes each intruder the expert's labels give a defender, with every defender
+    acting by a sample of its softmax at ``coverage_temperature``
+    (:func:`~perimeter_defense.learn.coordination_training.coverage_loss`)."""
+    coverage_temperature: float = 0.25
+    """Temperature of the softmax the coverage loss samples (``gnn-sampled`` plays at 0.25)."""
 
     def __post_init__(self) -> None:
         for name in ("rounds", "seed"):
@@ -190,6 +199,7 @@ class DaggerConfig:
                 f"keep_bonus must be a number in [0, 100] seconds; got {self.keep_bonus!r}"
             )
         check_number("rollout_temperature", self.rollout_temperature)
+        check_number("coverage_temperature", self.coverage_temperature, positive=True)
         for name in ("lr", "sigma"):
             value = getattr(self, name)
             if not isinstance(value, int | float) or not math.isfinite(value) or value <= 0:
@@ -217,7 +227,11 @@ class DaggerConfig:
             raise PerimeterDefenseError(
                 f"label_window must be a number of metres in (0, 1000]; got {self.label_window!r}"
             )
-        for name, ceiling in (("label_temperature", 100.0), ("aim_weight", 100.0)):
+        for name, ceiling in (
+            ("label_temperature", 100.0),
+            ("aim_weight", 100.0),
+            ("coverage_weight", 100.0),
+        ):
             value = getattr(self, name)
             if (
                 not isinstance(value, int | float)
