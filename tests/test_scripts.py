@@ -35,6 +35,7 @@ def test_every_script_has_a_smoke_test():
         "urgent_threats_study.py",
         "preset_study.py",
         "quadrotor_study.py",
+        "scaling_search.py",
     }
     assert {p.name for p in SCRIPTS.glob("*.py")} == tested
 
@@ -278,3 +279,17 @@ def test_large_game_plays_one_whole_game_and_writes_its_totals(monkeypatch, caps
     data = json.loads(out.read_text())
     assert data["captures"] + data["intrusions"] + data["intruders_left"] == 6
     assert data["progress"] and "whole game: policy greedy" in capsys.readouterr().out
+
+
+def test_scaling_search_at_one_game_per_size(monkeypatch, tmp_path, capsys):
+    out = tmp_path / "search.json"
+    args = ["--games", "1", "--sizes", "2", "20", "--only", "calibrated", "ring 2 m wide"]
+    _run(
+        monkeypatch, "scaling_search.py", *args, "--policies", "random", "expert", "--out", str(out)
+    )
+    data = json.loads(out.read_text())
+    assert set(data) == {"calibrated", "ring 2 m wide"}
+    ring = data["ring 2 m wide"]
+    assert set(ring["random"]) == {"2", "20"} and set(ring["expert"]) == {"2"}  # paper: N <= 10
+    assert ring["options"]["20"]["annulus_outer"] == pytest.approx(1 + 2 / 2**0.5)
+    assert ring["random_mae"] is not None and "MAE" in capsys.readouterr().out
