@@ -78,6 +78,12 @@ def fraction_caught(policy: str, n: int, rules: Rules, games: int, seed: int) ->
     return (result.captures / n).tolist()
 
 
+def paper_row(policy: str) -> dict[int, float | None]:
+    """The paper's row a policy is compared with: a baseline given another view
+    (``random-wide``, ``greedy-azimuth``) against the baseline's own row."""
+    return PAPER_FRACTION.get(policy.split("-")[0], {})
+
+
 def mean_abs_error(values: dict[int, float], paper: dict[int, float | None]) -> float | None:
     pairs = [(v, paper[n]) for n, v in values.items() if paper.get(n) is not None]
     return float(np.mean([abs(v - p) for v, p in pairs])) if pairs else None
@@ -109,14 +115,15 @@ def study(
                 n: float(np.std(f, ddof=1) / math.sqrt(len(f))) if len(f) > 1 else 0.0
                 for n, f in per.items()
             }
-            entry[f"{policy}_mae"] = mean_abs_error(means, PAPER_FRACTION.get(policy, {}))
+            entry[f"{policy}_mae"] = mean_abs_error(means, paper_row(policy))
         entry["seconds"] = time.perf_counter() - start
         out[name] = entry
         print(f"{name} ({entry['seconds']:.0f} s)", flush=True)
         for policy in policies:
             mae = entry[f"{policy}_mae"]
             row = " ".join(f"{n}:{v:.2f}" for n, v in entry[policy].items())
-            print(f"  {policy:8s} {row}  MAE {mae:.3f}" if mae is not None else row, flush=True)
+            tail = f"  MAE {mae:.3f}" if mae is not None else ""
+            print(f"  {policy:12s} {row}{tail}", flush=True)
     return out
 
 

@@ -171,13 +171,19 @@ class Observation:
     @property
     def graph(self) -> sparse.csr_array:
         if "graph" not in self._store:
-            self._store["graph"] = _block_sparse(self._built("adjacency"))
+            if "edges" in self._store:  # the sparse path kept the links only
+                self._store["graph"] = spatial.graph_from_edges(*self._store["edges"])
+            else:
+                self._store["graph"] = _block_sparse(self._built("adjacency"))
         return self._store["graph"]
 
     @property
     def shift_graph(self) -> sparse.csr_array:
         if "shift_graph" not in self._store:
-            self._store["shift_graph"] = _block_sparse(self._built("shift"))
+            if "edges" in self._store:
+                self._store["shift_graph"] = spatial.normalised_shift(self.graph)
+            else:
+                self._store["shift_graph"] = _block_sparse(self._built("shift"))
         return self._store["shift_graph"]
 
     @property
@@ -369,14 +375,13 @@ def observe(
         )
         store["adjacency"], store["shift"] = adjacency, shift
     else:
-        neighbours, n_mask, graph, shift_graph = spatial.neighbour_graph(
+        neighbours, n_mask, store["edges"] = spatial.neighbour_lists(
             defenders,
             radius,
             defender_alive,
             config.n_defender_features,
             config.communication_range,
         )
-        store["graph"], store["shift_graph"] = graph, shift_graph
     xyz = dome_to_cartesian(defenders, radius)
     safe = np.maximum(neighbours, 0)
     rel_xyz = xyz[np.arange(b)[:, None, None], safe] - xyz[:, :, None, :]

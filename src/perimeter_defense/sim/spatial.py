@@ -10,7 +10,8 @@ the dense reference returns, at a cost proportional to the neighbours it visits:
 - :func:`nearest_sensed`: the ``N_A^f`` nearest sensed intruders of each defender (3-D
   distance is monotone in the ground distance from the defender's ground projection, so a 2-D
   tree over intruders answers it; the query widens until ``N_A^f`` sensed ones are certain);
-- :func:`neighbour_graph`: the communication graph, from the pairs within ``r_c``;
+- :func:`neighbour_graph`: the communication graph, from the pairs within ``r_c``
+  (:func:`neighbour_lists` without the sparse matrices);
 - :func:`threat_argmin`: each intruder's most threatening defender (lowest payoff ``p*``).
   For any base point ``B`` on the intruder's visible arc, ``p*(d) >= R gc(d, B) / v_D -
   |a - B| / v_A`` (the intruder may pick ``B``), with ``gc`` the great-circle angle. With a
@@ -177,6 +178,23 @@ def neighbour_graph(
     block-diagonal ``(B N, B N)`` matrices (row ``g N + i`` is defender ``i`` of game ``g``),
     entry for entry equal to the dense reference.
     """
+    neighbours, mask, edges = neighbour_lists(
+        defenders, radius, defender_alive, n_features, communication_range
+    )
+    adjacency = graph_from_edges(*edges)
+    return neighbours, mask, adjacency, normalised_shift(adjacency)
+
+
+def neighbour_lists(
+    defenders: np.ndarray,
+    radius: float,
+    defender_alive: np.ndarray,
+    n_features: int,
+    communication_range: float,
+) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, np.ndarray, int]]:
+    """:func:`neighbour_graph`'s neighbour lists and mask, with the graph left as its kept
+    links ``(rows, cols, B N)`` (global indices; :func:`graph_from_edges` builds it): a
+    policy that reads only the lists never pays for the sparse matrices."""
     b, n = defenders.shape[:2]
     k = min(n_features, max(n - 1, 0))
     neighbours = np.full((b, n, n_features), -1, dtype=np.int64)
@@ -205,16 +223,20 @@ def neighbour_graph(
         mask[g, src[sel], rank[sel]] = True
         rows.append(g * n + src[sel])
         cols.append(g * n + dst[sel])
-    size = b * n
     r = np.concatenate(rows) if rows else np.zeros(0, dtype=np.int64)
     c = np.concatenate(cols) if cols else np.zeros(0, dtype=np.int64)
+    return neighbours, mask, (r, c, b * n)
+
+
+def graph_from_edges(rows: np.ndarray, cols: np.ndarray, size: int) -> sparse.csr_array:
+    """The symmetrised 0/1 adjacency ``(size, size)`` CSR (sorted indices) of kept links."""
     adjacency = sparse.coo_array(
-        (np.ones(2 * r.size), (np.r_[r, c], np.r_[c, r])), shape=(size, size)
+        (np.ones(2 * rows.size), (np.r_[rows, cols], np.r_[cols, rows])), shape=(size, size)
     ).tocsr()
     adjacency.sum_duplicates()
     adjacency.data[:] = 1.0
     adjacency.sort_indices()
-    return neighbours, mask, adjacency, normalised_shift(adjacency)
+    return adjacency
 
 
 def normalised_shift(adjacency):
