@@ -52,6 +52,13 @@ def ring_in_metres(width: float) -> Setting:
     return lambda n: {"annulus_outer": 1.0 + width / radius(n)}
 
 
+def ring_growing(power: float) -> Setting:
+    """Intruders on a ring ``2 R`` wide up to N = 10 (the calibrated preset, where it
+    matches the paper's Table 1) and ``2 R^power`` metres wide beyond (1: the preset's ring
+    in units of R; 0: a ring of fixed width in metres)."""
+    return lambda n: {"annulus_outer": 1.0 + 2.0 * max(radius(n), 1.0) ** power / radius(n)}
+
+
 SETTINGS: dict[str, Setting] = {
     "calibrated": lambda n: {},
     "sensing 5 m": lambda n: {"sensing_range": 5.0},
@@ -60,6 +67,10 @@ SETTINGS: dict[str, Setting] = {
     "sensing 1.5 m": lambda n: {"sensing_range": 1.5},
     "sensing 2 R": lambda n: {"sensing_range": 2.0 * radius(n)},
     "ring 2 m wide": ring_in_metres(2.0),
+    "ring 2 R^0 wide past N = 10": ring_growing(0.0),
+    "ring 2 R^0.5 wide past N = 10": ring_growing(0.5),
+    "ring 2 R^0.5, sensing 1.5 m": lambda n: {**ring_growing(0.5)(n), "sensing_range": 1.5},
+    "ring 2 R^0.75 wide past N = 10": ring_growing(0.75),
     "ring 2 m wide, sensing 3 m": lambda n: {**ring_in_metres(2.0)(n), "sensing_range": 3.0},
     "defenders high (60-90 deg)": lambda n: {"elevation_min": 60 * DEG},
     "defenders low (0-30 deg)": lambda n: {"elevation_max": 30 * DEG},

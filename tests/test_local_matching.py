@@ -19,6 +19,7 @@ from perimeter_defense.policies.expert import ExpertPolicy
 from perimeter_defense.policies.local_matching import (
     LocalMatchingPolicy,
     assign_rows,
+    greedy_assignment,
     heard_defenders,
     local_matching,
     local_matching_reference,
@@ -204,10 +205,49 @@ def test_registered_as_local_references():
         LocalMatchingPolicy(scope="galaxy")
     with pytest.raises(PerimeterDefenseError, match="intruders"):
         LocalMatchingPolicy(intruders="all")
+    with pytest.raises(PerimeterDefenseError, match="solver"):
+        LocalMatchingPolicy(solver="auction")
+    spec = policy_spec("greedy-matching")
+    assert spec.information == "local" and spec.negotiable and spec.replan_every == 10
+    assert make_policy("greedy-matching").name == "greedy-matching"
+
+
+def greedy_by_hand(payoffs):
+    """The lowest remaining pair, again and again, with Python's min."""
+    out = [-1] * payoffs.shape[0]
+    left = {(i, j) for i, j in zip(*np.nonzero(np.isfinite(payoffs)))}
+    while left:
+        i, j = min(left, key=lambda ij: (payoffs[ij], ij))
+        out[i] = j
+        left = {(a, b) for a, b in left if a != i and b != j}
+    return out
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_greedy_assignment_takes_the_lowest_remaining_pair_each_time(seed):
+    rng = np.random.default_rng(seed)
+    n, m = rng.integers(1, 7, size=2)
+    payoffs = rng.normal(size=(n, m)).round(1)  # ties too
+    payoffs[rng.random((n, m)) < 0.3] = np.inf
+    assert greedy_assignment(payoffs).tolist() == greedy_by_hand(payoffs)
+
+
+def test_greedy_matching_is_the_greedy_assignment_when_every_defender_hears_every_defender():
+    # one game where the communication range joins the whole team within one hop
+    scenario = sample_scenario(6, seed=3)
+    game = Game(
+        scenario,
+        perception=PerceptionConfig(
+            communication_range=100.0, hops=1, n_defender_features=5, n_intruder_features=6
+        ),
+    )
+    want = greedy_assignment(game.payoffs()[0])
+    assert make_policy("greedy-matching").act(game)[0].tolist() == want.tolist()
 
 
 @pytest.mark.parametrize(
-    "name", ["local-matching", "component-matching", "local-matching+negotiate"]
+    "name",
+    ["local-matching", "component-matching", "local-matching+negotiate", "greedy-matching"],
 )
 def test_whole_games_play_to_the_end(name):
     scenario = sample_scenario(10, seed=4, games=2)

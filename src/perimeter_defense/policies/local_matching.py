@@ -1,4 +1,5 @@
-"""``local-matching`` and ``component-matching``: the expert's rule on local information.
+"""``local-matching`` and ``component-matching``: the expert's rule on local information; and
+``greedy-matching``, the same local problem solved greedily.
 
 A hand-written decentralised **reference**, not a learned policy: each defender solves the
 expert's maximum matching (paper eq. 5: the most pairs with ``p* < 0``, then the smallest sum
@@ -14,9 +15,18 @@ the fast path that plays whole games at N = 1000: only the pairs some defender m
 solved, and one compiled loop solves each defender's matching on the connected component of
 its negative pairs that holds it (the matching of a graph is the union of its components'
 matchings, so the other components cannot change the defender's pair).
+
+``greedy-matching`` is a reading of the paper's ``greedy`` (paper section 5.3.1: "greedily
+chooses an assignment that minimizes the payoff", "at small scales, only a few combinations
+are available in matching defender-intruder pairs and thus the greedy algorithm would perform
+similarly to the expert"): each defender assigns the pairs of its K-hop problem lowest payoff
+first, every defender and intruder once (:func:`greedy_assignment`), and pursues its own pair.
+It runs on the slow path only (one dense problem per defender), for the paper's team sizes.
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable
 
 import numba
 import numpy as np
@@ -38,6 +48,27 @@ SCOPES = ("khop", "component")
 #: ones, the pooled perception of greedy and random and the networks' inputs) or ``sensed``
 #: (every one in its field of view and range).
 SENSING = ("candidates", "sensed")
+#: How a defender solves its local problem: the expert's maximum matching (paper eq. 5) or a
+#: greedy assignment, lowest payoff first.
+SOLVERS = ("matching", "greedy")
+
+
+def greedy_assignment(payoffs: np.ndarray) -> np.ndarray:
+    """``(N,)`` intruder of each defender (``-1``: none) when the pairs of ``payoffs``
+    ``(N, M)`` are taken lowest payoff first, each defender and intruder once, over the
+    finite pairs (ties: the lower defender, then the lower intruder)."""
+    n, m = payoffs.shape
+    out = np.full(n, -1, dtype=np.int64)
+    free_d = np.ones(n, dtype=bool)
+    free_a = np.ones(m, dtype=bool)
+    for flat in np.argsort(payoffs, axis=None, kind="stable"):
+        i, j = divmod(int(flat), m)
+        if not np.isfinite(payoffs[i, j]):
+            break
+        if free_d[i] and free_a[j]:
+            out[i] = j
+            free_d[i] = free_a[j] = False
+    return out
 
 
 class LocalMatchingPolicy(Policy):
@@ -69,7 +100,13 @@ class LocalMatchingPolicy(Policy):
         intruders: ``"candidates"`` or ``"sensed"`` (names ending in ``-sensed``).
     """
 
-    def __init__(self, scope: str = "khop", intruders: str = "candidates") -> None:
+    def __init__(
+        self, scope: str = "khop", intruders: str = "candidates", solver: str = "matching"
+    ) -> None:
+        if solver not in SOLVERS:
+            raise PerimeterDefenseError(
+                f"solver must be one of {', '.join(SOLVERS)}; got {solver!r}"
+            )
         if scope not in SCOPES:
             raise PerimeterDefenseError(f"scope must be one of {', '.join(SCOPES)}; got {scope!r}")
         if intruders not in SENSING:
@@ -78,12 +115,17 @@ class LocalMatchingPolicy(Policy):
             )
         self.scope = scope
         self.intruders = intruders
+        self.solver = solver
         self.name = "local-matching" if scope == "khop" else "component-matching"
+        if solver == "greedy":
+            self.name = "greedy-matching" if scope == "khop" else "component-greedy"
         if intruders != "candidates":
             self.name += f"-{intruders}"
 
     def act(self, game: Game) -> np.ndarray:
         hops = game.perception_config.hops if self.scope == "khop" else None
+        if self.solver == "greedy":
+            return local_matching_reference(game, hops, self.intruders, greedy_assignment)
         return local_matching(game, hops, self.intruders)
 
 
@@ -113,7 +155,10 @@ def heard_defenders(adjacency: np.ndarray, i: int, hops: int | None) -> np.ndarr
 
 
 def local_matching_reference(
-    game: Game, hops: int | None, intruders: str = "candidates"
+    game: Game,
+    hops: int | None,
+    intruders: str = "candidates",
+    solve: Callable[[np.ndarray], np.ndarray] = expert_assignment,
 ) -> np.ndarray:
     """``(B, N)`` each defender's pair in the expert's matching of its own local problem.
 
@@ -121,7 +166,8 @@ def local_matching_reference(
     every alive defender, its heard defenders by breadth-first search, their candidates (or
     sensed intruders), the
     dense payoff matrix of every alive pair (``game.payoffs()``) cut to those rows and
-    columns, one :func:`~perimeter_defense.policies.expert.expert_assignment`.
+    columns, one :func:`~perimeter_defense.policies.expert.expert_assignment` (or ``solve``:
+    :func:`greedy_assignment` for ``greedy-matching``).
     """
     obs = game.observation()
     payoffs = game.payoffs()
@@ -137,7 +183,7 @@ def local_matching_reference(
                 sensed = np.unique(obs.candidates[g, heard][obs.candidate_mask[g, heard]])
             if sensed.size == 0:
                 continue
-            pick = expert_assignment(payoffs[g][np.ix_(heard, sensed)])[heard == i][0]
+            pick = solve(payoffs[g][np.ix_(heard, sensed)])[heard == i][0]
             if pick >= 0:
                 out[g, i] = sensed[pick]
     return out

@@ -125,7 +125,8 @@ def _sampled(spec: PolicySpec) -> PolicySpec:
 #: captures equal those of re-planning every step); gnn and mlp decide at 10 Hz (the decision
 #: rate study in the documentation); random stays at 1, fewer draws would change its stream.
 #: local-matching and component-matching, the decentralised references (the expert's matching
-#: on each defender's local information), decide at 10 Hz as the expert.
+#: on each defender's local information), decide at 10 Hz as the expert; so does
+#: greedy-matching, a reading of the paper's greedy (the same local problem, solved greedily).
 POLICIES: dict[str, PolicySpec | PolicyFactory | str] = {
     "expert": PolicySpec(
         ExpertPolicy, "state", replan_every=10, perception="state", paper_method="expert"
@@ -143,6 +144,7 @@ POLICIES: dict[str, PolicySpec | PolicyFactory | str] = {
     ),
     "random-azimuth": PolicySpec(partial(RandomPolicy, view="azimuth"), perception="wide"),
     "local-matching": PolicySpec(LocalMatchingPolicy, replan_every=10),
+    "greedy-matching": PolicySpec(partial(LocalMatchingPolicy, solver="greedy"), replan_every=10),
     "component-matching": PolicySpec(
         ComponentMatchingPolicy, replan_every=10, perception="component"
     ),
