@@ -21,6 +21,7 @@ from perimeter_defense.policies.local_matching import (
     assign_rows,
     greedy_assignment,
     heard_defenders,
+    local_greedy,
     local_matching,
     local_matching_reference,
 )
@@ -230,6 +231,16 @@ def test_greedy_assignment_takes_the_lowest_remaining_pair_each_time(seed):
     payoffs = rng.normal(size=(n, m)).round(1)  # ties too
     payoffs[rng.random((n, m)) < 0.3] = np.inf
     assert greedy_assignment(payoffs).tolist() == greedy_by_hand(payoffs)
+
+
+@pytest.mark.parametrize(
+    "n, m, seed, games, steps",
+    [(6, 6, 0, 2, 0), (12, 9, 1, 1, 30), (30, 30, 2, 2, 60), (25, 40, 3, 1, 90)],
+)
+def test_greedy_matching_equals_its_slow_reference(n, m, seed, games, steps):
+    game = _mid_game(n, m, seed, games, steps)
+    want = local_matching_reference(game, 3, "candidates", greedy_assignment)
+    assert local_greedy(game, 3).tolist() == want.tolist()
 
 
 def test_greedy_matching_is_the_greedy_assignment_when_every_defender_hears_every_defender():

@@ -57,17 +57,28 @@ def greedy_assignment(payoffs: np.ndarray) -> np.ndarray:
     """``(N,)`` intruder of each defender (``-1``: none) when the pairs of ``payoffs``
     ``(N, M)`` are taken lowest payoff first, each defender and intruder once, over the
     finite pairs (ties: the lower defender, then the lower intruder)."""
+    payoffs = np.asarray(payoffs, dtype=np.float64)
+    order = np.argsort(payoffs, axis=None, kind="stable")
+    return _greedy_walk(np.ascontiguousarray(payoffs), order)
+
+
+@numba.njit(cache=True)
+def _greedy_walk(payoffs, order):  # pragma: no cover - compiled
+    # the sorted pairs in turn, until every defender or every intruder is taken
     n, m = payoffs.shape
     out = np.full(n, -1, dtype=np.int64)
-    free_d = np.ones(n, dtype=bool)
-    free_a = np.ones(m, dtype=bool)
-    for flat in np.argsort(payoffs, axis=None, kind="stable"):
-        i, j = divmod(int(flat), m)
-        if not np.isfinite(payoffs[i, j]):
+    free_d = np.ones(n, dtype=np.bool_)
+    free_a = np.ones(m, dtype=np.bool_)
+    left = min(n, m)
+    for flat in order:
+        i, j = flat // m, flat % m
+        if left == 0 or not np.isfinite(payoffs[i, j]):
             break
         if free_d[i] and free_a[j]:
             out[i] = j
-            free_d[i] = free_a[j] = False
+            free_d[i] = False
+            free_a[j] = False
+            left -= 1
     return out
 
 
@@ -125,7 +136,7 @@ class LocalMatchingPolicy(Policy):
     def act(self, game: Game) -> np.ndarray:
         hops = game.perception_config.hops if self.scope == "khop" else None
         if self.solver == "greedy":
-            return local_matching_reference(game, hops, self.intruders, greedy_assignment)
+            return local_greedy(game, hops, self.intruders)
         return local_matching(game, hops, self.intruders)
 
 
@@ -225,6 +236,33 @@ def local_matching(game: Game, hops: int | None, intruders: str = "candidates") 
     )
     # column g M + j -> intruder j of game g
     return np.where(flat >= 0, flat % m, -1).reshape(b, n)
+
+
+def local_greedy(game: Game, hops: int | None, intruders: str = "candidates") -> np.ndarray:
+    """``(B, N)`` target of each defender under ``greedy-matching``: its pair in the greedy
+    assignment of its own local problem; equal to :func:`local_matching_reference` with
+    ``solve=greedy_assignment``, with the heard sets and pooled intruders read from sparse
+    rows instead of one breadth-first search per defender."""
+    b, n = game.defender_alive.shape
+    m = game.intruders.shape[1]
+    out = np.full((b, n), -1, dtype=np.int64)
+    if n == 0 or m == 0 or not game.intruder_alive.any():
+        return out
+    obs = game.observation()
+    heard = heard_matrix(obs, hops)
+    pooled = (heard @ sensed_matrix(obs, m, intruders)).tocsr()
+    pooled.sort_indices()
+    payoffs = game.payoffs()
+    for row in np.flatnonzero(game.defender_alive.ravel()):
+        g = row // n
+        rows = heard.indices[heard.indptr[row] : heard.indptr[row + 1]] - g * n
+        cols = pooled.indices[pooled.indptr[row] : pooled.indptr[row + 1]] - g * m
+        if cols.size == 0:
+            continue
+        pick = greedy_assignment(payoffs[g][np.ix_(rows, cols)])[rows == row - g * n][0]
+        if pick >= 0:
+            out[g, row - g * n] = cols[pick]
+    return out
 
 
 def heard_matrix(obs: Observation, hops: int | None) -> sparse.csr_array:
