@@ -56,7 +56,13 @@ def ring_growing(power: float) -> Setting:
     """Intruders on a ring ``2 R`` wide up to N = 10 (the calibrated preset, where it
     matches the paper's Table 1) and ``2 R^power`` metres wide beyond (1: the preset's ring
     in units of R; 0: a ring of fixed width in metres)."""
-    return lambda n: {"annulus_outer": 1.0 + 2.0 * max(radius(n), 1.0) ** power / radius(n)}
+
+    def options(n: int) -> dict[str, Any]:
+        r = radius(n)
+        width = 2.0 * r if r <= 1.0 else 2.0 * r**power
+        return {"annulus_outer": 1.0 + width / r}
+
+    return options
 
 
 SETTINGS: dict[str, Setting] = {

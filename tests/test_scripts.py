@@ -293,3 +293,8 @@ def test_scaling_search_at_one_game_per_size(monkeypatch, tmp_path, capsys):
     assert set(ring["random"]) == {"2", "20"} and set(ring["expert"]) == {"2"}  # paper: N <= 10
     assert ring["options"]["20"]["annulus_outer"] == pytest.approx(1 + 2 / 2**0.5)
     assert ring["random_mae"] is not None and "MAE" in capsys.readouterr().out
+    search = runpy.run_path(str(SCRIPTS / "scaling_search.py"))
+    grow = search["SETTINGS"]["ring 2 R^0.5 wide past N = 10"]
+    assert grow(10)["annulus_outer"] == pytest.approx(3.0)  # the preset's ring up to N = 10
+    assert grow(4)["annulus_outer"] == pytest.approx(3.0)
+    assert grow(160)["annulus_outer"] == pytest.approx(1 + 2 * 2 / 4)  # R = 4: 4 m wide
