@@ -84,6 +84,13 @@ SETTINGS: dict[str, Setting] = {
     "ring 2 m wide, sensing 3 m": lambda n: {**ring_in_metres(2.0)(n), "sensing_range": 3.0},
     "defenders high (60-90 deg)": lambda n: {"elevation_min": 60 * DEG},
     "defenders low (0-30 deg)": lambda n: {"elevation_max": 30 * DEG},
+    "defenders 45-90 deg": lambda n: {"elevation_min": 45 * DEG},
+    "defenders high, ring R-3.5R": lambda n: {"elevation_min": 60 * DEG, "annulus_outer": 3.5},
+    "defenders high, ring R-4R": lambda n: {"elevation_min": 60 * DEG, "annulus_outer": 4.0},
+    "defenders 45-90 deg, ring R-3.5R": lambda n: {
+        "elevation_min": 45 * DEG,
+        "annulus_outer": 3.5,
+    },
     "communication 2 m": lambda n: {"communication_range": 2.0},
     "hops 0": lambda n: {"hops": 0},
     "hops 1": lambda n: {"hops": 1},
