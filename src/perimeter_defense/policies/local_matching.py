@@ -214,11 +214,10 @@ def local_matching(game: Game, hops: int | None, intruders: str = "candidates") 
     b, n = game.defender_alive.shape
     m = game.intruders.shape[1]
     out = np.full((b, n), -1, dtype=np.int64)
-    if n == 0 or m == 0 or not game.intruder_alive.any():
+    problem = _local_problem(game, hops, intruders)
+    if problem is None:
         return out
-    obs = game.observation()
-    heard = heard_matrix(obs, hops)
-    cand = sensed_matrix(obs, m, intruders)
+    heard, cand = problem
     negative = local_negative_pairs(game, heard, cand, transitive=hops is None)
     flat = np.full(b * n, -1, dtype=np.int64)
     _solve_local(
@@ -238,6 +237,18 @@ def local_matching(game: Game, hops: int | None, intruders: str = "candidates") 
     return np.where(flat >= 0, flat % m, -1).reshape(b, n)
 
 
+def _local_problem(
+    game: Game, hops: int | None, intruders: str
+) -> tuple[sparse.csr_array, sparse.csr_array] | None:
+    """What every defender hears and senses (:func:`heard_matrix`, :func:`sensed_matrix`),
+    or None when there is nothing to decide."""
+    n, m = game.defender_alive.shape[1], game.intruders.shape[1]
+    if n == 0 or m == 0 or not game.intruder_alive.any():
+        return None
+    obs = game.observation()
+    return heard_matrix(obs, hops), sensed_matrix(obs, m, intruders)
+
+
 def local_greedy(game: Game, hops: int | None, intruders: str = "candidates") -> np.ndarray:
     """``(B, N)`` target of each defender under ``greedy-matching``: its pair in the greedy
     assignment of its own local problem; equal to :func:`local_matching_reference` with
@@ -246,11 +257,11 @@ def local_greedy(game: Game, hops: int | None, intruders: str = "candidates") ->
     b, n = game.defender_alive.shape
     m = game.intruders.shape[1]
     out = np.full((b, n), -1, dtype=np.int64)
-    if n == 0 or m == 0 or not game.intruder_alive.any():
+    problem = _local_problem(game, hops, intruders)
+    if problem is None:
         return out
-    obs = game.observation()
-    heard = heard_matrix(obs, hops)
-    pooled = (heard @ sensed_matrix(obs, m, intruders)).tocsr()
+    heard, cand = problem
+    pooled = (heard @ cand).tocsr()
     pooled.sort_indices()
     payoffs = game.payoffs()
     for row in np.flatnonzero(game.defender_alive.ravel()):
