@@ -123,7 +123,10 @@ def study(
     sizes: list[int],
     games: int,
     seed: int,
+    save: Path | None = None,
 ) -> dict[str, Any]:
+    """Every setting's rows; with ``save``, the rows so far are written there (atomically)
+    after each setting, so a stopped search keeps what it finished."""
     out: dict[str, Any] = {}
     for name, setting in settings.items():
         start = time.perf_counter()
@@ -146,6 +149,8 @@ def study(
             entry[f"{policy}_mae"] = mean_abs_error(means, paper_row(policy))
         entry["seconds"] = time.perf_counter() - start
         out[name] = entry
+        if save is not None:
+            atomic_write_text(save, json.dumps(out, indent=1) + "\n")
         print(f"{name} ({entry['seconds']:.0f} s)", flush=True)
         for policy in policies:
             mae = entry[f"{policy}_mae"]
@@ -170,9 +175,7 @@ def main() -> None:
         if unknown:
             parser.error(f"unknown setting {unknown[0]!r}; choose from {', '.join(settings)}")
         settings = {k: settings[k] for k in args.only}
-    results = study(settings, args.policies, args.sizes, args.games, args.seed)
-    if args.out:
-        atomic_write_text(args.out, json.dumps(results, indent=1) + "\n")
+    study(settings, args.policies, args.sizes, args.games, args.seed, save=args.out)
 
 
 if __name__ == "__main__":
