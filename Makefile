@@ -67,7 +67,7 @@ docs: install-docs
 # one worker per core; a test file stays on one worker (its module fixtures are built once)
 test: lint
 	$(MAKE) docs SPHINXOPTS="-W --keep-going"
-	$(BIN)/python -m pytest -q -n auto --dist loadfile
+	$(BIN)/python -m pytest -q -n auto --dist loadfile --durations=15
 
 VENV_RL := .venv-rl
 $(VENV_RL)/.installed: pyproject.toml

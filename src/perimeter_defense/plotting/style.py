@@ -63,6 +63,7 @@ POLICY_STYLES: dict[str, PolicyStyle] = {
     "random-azimuth": PolicyStyle("limegreen", "2"),
     "local-matching": PolicyStyle("tab:brown", "d"),
     "component-matching": PolicyStyle("tab:olive", "H"),
+    "greedy-matching": PolicyStyle("sienna", ">"),
 }
 
 #: Colours and markers for policies outside :data:`POLICY_STYLES`, in order of first use.
