@@ -194,3 +194,11 @@ def test_reset_games_takes_only_one_bool_per_game(mask):
     env.reset_games([np.True_, False])  # real bools, NumPy's too
     assert not np.array_equal(env.game.intruders[0], before[0])
     np.testing.assert_array_equal(env.game.intruders[1], before[1])
+
+
+@pytest.mark.parametrize("option", [{"t_max": 1e9}, {"dt": 1e-7}])
+def test_a_game_too_long_to_play_is_refused_when_the_environment_is_made(option):
+    from perimeter_defense.env import batched_env
+
+    with pytest.raises(PerimeterDefenseError, match="over the limit of"):
+        batched_env(n_defenders=3, num_envs=2, **option)

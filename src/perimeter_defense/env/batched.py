@@ -41,7 +41,7 @@ from perimeter_defense.env.options import check_batch_slots, parse_options
 from perimeter_defense.errors import PerimeterDefenseError
 from perimeter_defense.policies.base import Policy
 from perimeter_defense.policies.expert import ExpertPolicy
-from perimeter_defense.sim.bounds import check_batch_size
+from perimeter_defense.sim.bounds import check_batch_size, check_game_size
 from perimeter_defense.sim.game import (
     Game,
     GameConfig,
@@ -51,7 +51,7 @@ from perimeter_defense.sim.game import (
 from perimeter_defense.sim.geometry import wrap_angle
 from perimeter_defense.sim.outcome import CAPTURED, INTRUDED, Snapshot
 from perimeter_defense.sim.perception import Observation
-from perimeter_defense.sim.scenarios import Scenario, sample_scenario
+from perimeter_defense.sim.scenarios import Scenario, radius_for, sample_scenario
 from perimeter_defense.sim.solver import solve_pairs
 
 _SEED_SPAN = 2**31 - 1
@@ -102,6 +102,13 @@ class BatchedEnv:
         # every game's state is allocated at reset: refuse an impossible batch at once
         check_batch_size(int(num_envs), self.options.n_defenders, self.options.n_intruders)
         check_batch_slots(int(num_envs), self.options)
+        # and a game too long to play, before reset finds it (the horizon's default: 20 R / v_A)
+        game = self.options.game_config
+        r = self.options.radius
+        if r is None:
+            r = radius_for(self.options.n_defenders, self.options.scenario_config)
+        horizon = game.t_max if game.t_max is not None else 20 * r / game.intruder_speed
+        check_game_size(self.options.n_defenders, self.options.n_intruders, horizon, game)
         if self.options.render_mode == "human":
             raise PerimeterDefenseError("the batched environment renders rgb_array only")
         self.num_envs = int(num_envs)
