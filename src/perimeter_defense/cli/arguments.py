@@ -461,8 +461,7 @@ def check_sweep(args: argparse.Namespace, config: Any) -> None:
     total = Estimate(0.0, 0.0)
     for n in sizes:
         radius = args.radius or (n / rules.scenario.default_team_size) ** 0.5
-        t_max = rules.game.t_max or 20 * radius / rules.game.intruder_speed
-        steps = game_steps(t_max, rules.game.dt)
+        steps = game_steps(rules.game.horizon(radius), rules.game.dt)
         for policy in policies:
             every = args.replan_every or policy_spec(policy).replan_every
             game = estimate_run(policy.partition("+")[0], n, n, steps, replan_every=every)

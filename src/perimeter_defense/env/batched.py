@@ -102,13 +102,12 @@ class BatchedEnv:
         # every game's state is allocated at reset: refuse an impossible batch at once
         check_batch_size(int(num_envs), self.options.n_defenders, self.options.n_intruders)
         check_batch_slots(int(num_envs), self.options)
-        # and a game too long to play, before reset finds it (the horizon's default: 20 R / v_A)
+        # and a game too long to play, before reset finds it
         game = self.options.game_config
         r = self.options.radius
         if r is None:
             r = radius_for(self.options.n_defenders, self.options.scenario_config)
-        horizon = game.t_max if game.t_max is not None else 20 * r / game.intruder_speed
-        check_game_size(self.options.n_defenders, self.options.n_intruders, horizon, game)
+        check_game_size(self.options.n_defenders, self.options.n_intruders, game.horizon(r), game)
         if self.options.render_mode == "human":
             raise PerimeterDefenseError("the batched environment renders rgb_array only")
         self.num_envs = int(num_envs)

@@ -77,6 +77,10 @@ class GameConfig:
     defender_dynamics: str = "point"
     """point (ideal points on the dome) or quadrotor (vehicles tracking them; sim.quadrotor)."""
 
+    def horizon(self, radius: float) -> float:
+        """The horizon of a game on a dome of ``radius`` metres: ``t_max``, or 20 R / v_A."""
+        return self.t_max if self.t_max is not None else 20 * radius / self.intruder_speed
+
     def __post_init__(self) -> None:
         for name in ("defender_speed", "intruder_speed", "capture_radius", "dt"):
             check_positive(name, getattr(self, name))
@@ -137,9 +141,7 @@ class Game:
         self.captured_by = np.full((b, m), -1, dtype=np.int64)
         self.steps = np.zeros(b, dtype=np.int64)
         self.time = np.zeros(b)
-        self.t_max = (
-            config.t_max if config.t_max is not None else 20 * self.radius / config.intruder_speed
-        )
+        self.t_max = config.horizon(self.radius)
         check_game_size(n, m, self.t_max, config)
         self.breaching = np.full((b, m), np.nan)
         self.defender_breaching = np.full((b, n), np.nan)
