@@ -40,8 +40,9 @@ class GraphActor(nn.Module):
         self.n_neighbours = layout["defender_mask"].stop - layout["defender_mask"].start
         self.rounds = rounds
         self.target = "target_mask" in layout  # the env's observe_target option
+        self.payoff = "payoffs" in layout  # the env's observe_payoff option
         self.slot = nn.Sequential(
-            nn.Linear(5 if self.target else 4, width),
+            nn.Linear(4 + self.target + 3 * self.payoff, width),
             nn.Tanh(),
             nn.Linear(width, width),
             nn.Tanh(),
@@ -68,6 +69,9 @@ class GraphActor(nn.Module):
         parts = [torch.cos(slots[..., :1]), torch.sin(slots[..., :1]), slots[..., 1:]]
         if self.target:  # "I chased this one in the last step": lets the actor commit
             parts.append(observation[..., lay["target_mask"]].unsqueeze(-1))
+        if self.payoff:  # the pair's payoff (negative: catchable) and where it meets
+            pay = observation[..., lay["payoffs"]].unflatten(-1, (self.n_slots, 2))
+            parts += [pay[..., :1], torch.cos(pay[..., 1:]), torch.sin(pay[..., 1:])]
         x = torch.cat(parts, dim=-1)
         e = self.slot(x) * slot_mask.unsqueeze(-1)  # (..., N, F, W)
         count = slot_mask.sum(-1, keepdim=True).clamp(min=1)

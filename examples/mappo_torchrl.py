@@ -78,7 +78,10 @@ def build(args: argparse.Namespace, env) -> dict[str, dict]:
             in_keys = [(group, "observation"), (group, "neighbours"), (group, "neighbour_mask")]
             if args.actor == "gnn":
                 layout = flat_layout(
-                    env.engine.options.perception_config, True, env.engine.observe_target
+                    env.engine.options.perception_config,
+                    True,
+                    env.engine.observe_target,
+                    env.engine.observe_payoff,
                 )
                 net: nn.Module = GraphActor(layout, width=args.width, rounds=args.rounds)
             else:
@@ -141,6 +144,7 @@ def evaluate(
         observation_type="flat",
         agents=agents,
         observe_target=args.observe_target,
+        observe_payoff=args.observe_payoff,
     )
     obs = env.reset(seed=args.eval_seed)
     generator = torch.Generator().manual_seed(0)
@@ -195,6 +199,7 @@ def train(args: argparse.Namespace) -> dict:
         replan_every=args.replan_every,
         agents=args.agents,
         observe_target=args.observe_target,
+        observe_payoff=args.observe_payoff,
         seed=args.seed,
     )
     parts = build(args, env)
@@ -324,6 +329,7 @@ def evaluate_saved(args: argparse.Namespace) -> dict:
         replan_every=args.replan_every,
         agents=args.agents,
         observe_target=args.observe_target,
+        observe_payoff=args.observe_payoff,
     )
     nets = {g: p["net"] for g, p in build(args, env).items()}
     for group, state in torch.load(args.evaluate, weights_only=True).items():
@@ -362,6 +368,11 @@ def main(argv: list[str] | None = None) -> dict:
         "--observe-target",
         action="store_true",
         help="defenders observe which slot holds their current target",
+    )
+    parser.add_argument(
+        "--observe-payoff",
+        action="store_true",
+        help="defenders observe each candidate pair's payoff and breaching point",
     )
     parser.add_argument("--envs", type=int, default=64, help="games per batch (B)")
     parser.add_argument("--horizon", type=int, default=32, help="decision steps per batch")

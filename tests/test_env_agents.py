@@ -145,3 +145,36 @@ def test_observe_target_marks_the_slot_chased_last(observation_type):
         candidates = e.engine.perception().candidates[0, 0]
         np.testing.assert_array_equal(mask, (candidates == target) & (target >= 0))
     parallel_api_test(parallel_env(observe_target=True, observation_type=observation_type, **SMALL))
+
+
+@pytest.mark.parametrize("observation_type", ["dict", "flat"])
+def test_observe_payoff_gives_each_candidate_pairs_payoff_and_aim(observation_type):
+    from perimeter_defense.sim.solver import solve_pair_scipy
+
+    e = parallel_env(observe_payoff=True, observation_type=observation_type, **SMALL)
+    observations, _ = e.reset(seed=3)
+    game = e.engine.game
+    seen = e.engine.perception()
+    checked = 0
+    for agent, obs in observations.items():
+        assert e.observation_space(agent).contains(obs)
+        i = int(agent.split("_")[1])
+        pay = (
+            obs[e.flat_layout["payoffs"]].reshape(-1, 2)
+            if observation_type == "flat"
+            else obs["payoffs"]
+        )
+        for k, j in enumerate(seen.candidates[0, i]):
+            if not seen.candidate_mask[0, i, k]:
+                np.testing.assert_array_equal(pay[k], 0.0)
+                continue
+            # the slow reference: one pair at a time, by scipy's bounded minimiser
+            theta, p = solve_pair_scipy(game.defenders[0, i], game.intruders[0, j], game.radius)
+            assert pay[k, 0] == pytest.approx(p / game.radius, abs=1e-4)
+            gap = np.angle(np.exp(1j * (pay[k, 1] - (theta - game.defenders[0, i, 0]))))
+            assert abs(gap) < 1e-3
+            checked += 1
+    assert checked > 0
+    parallel_api_test(parallel_env(observe_payoff=True, observation_type=observation_type, **SMALL))
+    with pytest.raises(PerimeterDefenseError, match="observe_payoff must be a bool; got 'yes'"):
+        parallel_env(observe_payoff="yes")

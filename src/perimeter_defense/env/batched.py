@@ -30,6 +30,7 @@ import numpy as np
 from perimeter_defense.env.kernels import opponents, perceive
 from perimeter_defense.env.layout import (
     action_mask,
+    candidate_payoffs,
     flat_size,
     flatten,
     intruder_arrays,
@@ -125,7 +126,10 @@ class BatchedEnv:
         perception = self.options.perception_config
         self.n_actions = perception.n_intruder_features + 1
         self.observe_target = self.options.observe_target
-        self.obs_size = flat_size(perception, self.discrete, self.observe_target)
+        self.observe_payoff = self.options.observe_payoff
+        self.obs_size = flat_size(
+            perception, self.discrete, self.observe_target, self.observe_payoff
+        )
         self.intruder_n_actions = self.options.intruder_actions
         self.intruder_obs_size = sum(int(np.prod(s)) for s in self.intruder_shapes().values())
         self.defender_policy: Policy | None = None
@@ -399,8 +403,13 @@ class BatchedEnv:
             out["alive"] = game.intruder_alive.copy()
             return out
         obs = self.perception()
+        payoffs = None
+        if self.observe_payoff:
+            payoffs = candidate_payoffs(
+                obs, game.defenders, game.intruders, game.radius, game.config.speed_ratio
+            )
         arrays = observation_arrays(
-            obs, self.discrete, self.targets if self.observe_target else None
+            obs, self.discrete, self.targets if self.observe_target else None, payoffs
         )
         out = {"observation": flatten(arrays)} if self.flat else arrays
         if self.discrete:

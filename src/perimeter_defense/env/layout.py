@@ -13,6 +13,10 @@ entry              length          content
 ``intruder_mask``  ``N_A^f``       1 where the slot holds an intruder
 ``target_mask``    ``N_A^f``       only with ``observe_target``: 1 at the defender's current
                                    target (the intruder it chased in the last step)
+``payoffs``        ``2 N_A^f``     only with ``observe_payoff``: per slot ``[p* / R,
+                                   wrap(theta* - psi_D)]``, the pair's payoff (paper eq. 3,
+                                   negative: the defender gets there first) and optimal
+                                   breaching azimuth, solved on board from the two positions
 ``defenders``      ``3 N_D^f``     per neighbour slot, the 3-D offset over ``r_c``
 ``defender_mask``  ``N_D^f``       1 where the neighbour slot holds a defender
 ``action_mask``    ``N_A^f + 1``   discrete only: the usable actions (hold last)
@@ -40,7 +44,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from perimeter_defense.sim.geometry import wrap_angle
 from perimeter_defense.sim.perception import Observation, PerceptionConfig
+from perimeter_defense.sim.solver import solve_pairs
 
 OBSERVATION_TYPES = ("dict", "flat")
 
@@ -49,14 +55,20 @@ OBSERVATION_TYPES = ("dict", "flat")
 Perceived = Observation
 
 
+#: Largest ``|p* / R|`` in the ``payoffs`` entry: farther pairs read as this far.
+PAYOFF_CLIP = 10.0
+
+
 def entry_shapes(
-    perception: PerceptionConfig, discrete: bool, target: bool = False
+    perception: PerceptionConfig, discrete: bool, target: bool = False, payoff: bool = False
 ) -> dict[str, tuple[int, ...]]:
     """Shape of each ``Dict`` entry of one defender's observation, in flat-layout order."""
     fa, fd = perception.n_intruder_features, perception.n_defender_features
     shapes: dict[str, tuple[int, ...]] = {"intruders": (fa, 3), "intruder_mask": (fa,)}
     if target:
         shapes["target_mask"] = (fa,)
+    if payoff:
+        shapes["payoffs"] = (fa, 2)
     shapes["defenders"] = (fd, 3)
     shapes["defender_mask"] = (fd,)
     if discrete:
@@ -65,28 +77,31 @@ def entry_shapes(
 
 
 def flat_layout(
-    perception: PerceptionConfig, discrete: bool, target: bool = False
+    perception: PerceptionConfig, discrete: bool, target: bool = False, payoff: bool = False
 ) -> dict[str, slice]:
     """Slice of each entry in the flat observation vector (see the module docstring)."""
     out, start = {}, 0
-    for name, shape in entry_shapes(perception, discrete, target).items():
+    for name, shape in entry_shapes(perception, discrete, target, payoff).items():
         size = int(np.prod(shape))
         out[name] = slice(start, start + size)
         start += size
     return out
 
 
-def flat_size(perception: PerceptionConfig, discrete: bool, target: bool = False) -> int:
+def flat_size(
+    perception: PerceptionConfig, discrete: bool, target: bool = False, payoff: bool = False
+) -> int:
     """Length of the flat observation vector."""
-    return max((s.stop for s in flat_layout(perception, discrete, target).values()), default=0)
+    layout = flat_layout(perception, discrete, target, payoff)
+    return max((s.stop for s in layout.values()), default=0)
 
 
 def flat_bounds(
-    perception: PerceptionConfig, discrete: bool, target: bool = False
+    perception: PerceptionConfig, discrete: bool, target: bool = False, payoff: bool = False
 ) -> tuple[np.ndarray, np.ndarray]:
     """``low`` and ``high`` of the flat ``Box``."""
-    layout = flat_layout(perception, discrete, target)
-    size = flat_size(perception, discrete, target)
+    layout = flat_layout(perception, discrete, target, payoff)
+    size = flat_size(perception, discrete, target, payoff)
     low = np.zeros(size, dtype=np.float32)
     high = np.ones(size, dtype=np.float32)
     fa = perception.n_intruder_features
@@ -94,15 +109,22 @@ def flat_bounds(
     low[intr] = np.tile(np.array([-np.pi, 0.0, 0.0], dtype=np.float32), fa)
     high[intr] = np.tile(np.array([np.pi, np.pi / 2, np.inf], dtype=np.float32), fa)
     low[layout["defenders"]] = -1.0
+    if payoff:
+        low[layout["payoffs"]] = np.tile(np.array([-PAYOFF_CLIP, -np.pi], np.float32), fa)
+        high[layout["payoffs"]] = np.tile(np.array([PAYOFF_CLIP, np.pi], np.float32), fa)
     return low, high
 
 
 def observation_arrays(
-    obs: Perceived, discrete: bool, targets: np.ndarray | None = None
+    obs: Perceived,
+    discrete: bool,
+    targets: np.ndarray | None = None,
+    payoffs: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
     """``Dict`` entries of every defender: arrays ``(B, N, ...)``; ``float32`` and ``int8``.
 
-    ``targets``: ``(B, N)`` each defender's current target (``-1``), for ``target_mask``.
+    ``targets``: ``(B, N)`` each defender's current target (``-1``), for ``target_mask``;
+    ``payoffs``: ``(B, N, N_A^f, 2)`` from :func:`candidate_payoffs`, for ``payoffs``.
     """
     features = obs.intruder_features.astype(np.float32)
     np.clip(features[..., 0], -np.pi, np.pi, out=features[..., 0])
@@ -111,10 +133,40 @@ def observation_arrays(
     if targets is not None:
         hit = mask & (obs.candidates == targets[..., None]) & (targets[..., None] >= 0)
         out["target_mask"] = hit.astype(np.int8)
+    if payoffs is not None:
+        out["payoffs"] = payoffs.astype(np.float32)
     out["defenders"] = np.clip(obs.defender_features, -1.0, 1.0).astype(np.float32)
     out["defender_mask"] = obs.neighbour_mask.astype(np.int8)
     if discrete:
         out["action_mask"] = action_mask(obs).astype(np.int8)
+    return out
+
+
+def candidate_payoffs(
+    obs: Perceived,
+    defenders: np.ndarray,
+    intruders: np.ndarray,
+    radius: float,
+    speed_ratio: float,
+) -> np.ndarray:
+    """``(B, N, N_A^f, 2)``: each candidate pair's ``[p* / R, wrap(theta* - psi_D)]``.
+
+    What a defender computes on board from its own position and a candidate's (paper eq. 3,
+    :func:`~perimeter_defense.sim.solver.solve_pairs`); empty slots read zeros.
+    """
+    mask = obs.candidate_mask
+    out = np.zeros(mask.shape + (2,), dtype=np.float32)
+    bb, ii, kk = np.nonzero(mask)
+    if bb.size:
+        aim, p = solve_pairs(
+            defenders[bb, ii],
+            intruders[bb, obs.candidates[bb, ii, kk]],
+            radius,
+            speed_ratio,
+            validate=False,
+        )
+        out[bb, ii, kk, 0] = np.clip(p / radius, -PAYOFF_CLIP, PAYOFF_CLIP)
+        out[bb, ii, kk, 1] = wrap_angle(aim - defenders[bb, ii, 0])
     return out
 
 

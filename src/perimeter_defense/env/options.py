@@ -52,6 +52,7 @@ OPTIONS = sorted(
         "intruder_observed_defenders",
         "render_game",
         "observe_target",
+        "observe_payoff",
     )
     + _GAME_FIELDS
     + _PERCEPTION_FIELDS
@@ -85,6 +86,8 @@ class EnvOptions:
     """The game of a batch that ``render`` draws."""
     observe_target: bool = False
     """Add ``target_mask`` to defender observations: which slot holds the current target."""
+    observe_payoff: bool = False
+    """Add ``payoffs`` to defender observations: each candidate pair's payoff and aim."""
 
     @property
     def discrete(self) -> bool:
@@ -120,6 +123,7 @@ def parse_options(
     intruder_observed_defenders: int = 5,
     render_game: int = 0,
     observe_target: bool = False,
+    observe_payoff: bool = False,
     **kwargs: Any,
 ) -> EnvOptions:
     """Check the options of environment ``name``; anything unknown raises.
@@ -201,8 +205,9 @@ def parse_options(
             f" {intruder_observed_defenders:,}"
         )
     count("render_game", render_game)
-    if not isinstance(observe_target, (bool, np.bool_)):
-        raise PerimeterDefenseError(f"observe_target must be a bool; got {observe_target!r}")
+    for flag, value in (("observe_target", observe_target), ("observe_payoff", observe_payoff)):
+        if not isinstance(value, (bool, np.bool_)):
+            raise PerimeterDefenseError(f"{flag} must be a bool; got {value!r}")
     return EnvOptions(
         n_defenders=n_defenders,
         n_intruders=n_intruders,
@@ -221,6 +226,7 @@ def parse_options(
         intruder_observed_defenders=int(intruder_observed_defenders),
         render_game=int(render_game),
         observe_target=bool(observe_target),
+        observe_payoff=bool(observe_payoff),
     )
 
 

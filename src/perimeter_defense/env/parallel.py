@@ -238,9 +238,9 @@ class PerimeterDefenseEnv(ParallelEnv):
                     box[name] = gymnasium.spaces.MultiBinary(shape[0])
             return gymnasium.spaces.Dict({n: box[n] for n in self.engine.intruder_shapes()})
         if self.observation_type == "flat":
-            low, high = flat_bounds(self.perception_config, discrete, self.options.observe_target)
+            low, high = flat_bounds(self.perception_config, discrete, *self._extras)
             return gymnasium.spaces.Box(low, high, dtype=np.float32)
-        shapes = entry_shapes(self.perception_config, discrete, self.options.observe_target)
+        shapes = entry_shapes(self.perception_config, discrete, *self._extras)
         fa = self.perception_config.n_intruder_features
         low = np.tile(np.array([-np.pi, 0.0, 0.0], dtype=np.float32), (fa, 1))
         high = np.tile(np.array([np.pi, np.pi / 2, np.inf], dtype=np.float32), (fa, 1))
@@ -248,6 +248,12 @@ class PerimeterDefenseEnv(ParallelEnv):
             "intruders": gymnasium.spaces.Box(low, high, dtype=np.float32),
             "defenders": gymnasium.spaces.Box(-1.0, 1.0, shapes["defenders"], dtype=np.float32),
         }
+        if "payoffs" in shapes:
+            flat_low, flat_high = flat_bounds(self.perception_config, discrete, *self._extras)
+            where = flat_layout(self.perception_config, discrete, *self._extras)["payoffs"]
+            spaces["payoffs"] = gymnasium.spaces.Box(
+                flat_low[where].reshape(fa, 2), flat_high[where].reshape(fa, 2), dtype=np.float32
+            )
         for name in ("intruder_mask", "target_mask", "defender_mask", "action_mask"):
             if name in shapes:
                 spaces[name] = gymnasium.spaces.MultiBinary(shapes[name][0])
@@ -256,9 +262,12 @@ class PerimeterDefenseEnv(ParallelEnv):
     @property
     def flat_layout(self) -> dict[str, slice]:
         """Slice of each entry in a defender's ``flat`` observation (:mod:`~.layout`)."""
-        return flat_layout(
-            self.perception_config, self.action_type == "discrete", self.options.observe_target
-        )
+        return flat_layout(self.perception_config, self.action_type == "discrete", *self._extras)
+
+    @property
+    def _extras(self) -> tuple[bool, bool]:
+        """The optional defender entries: ``target_mask`` and ``payoffs``."""
+        return self.options.observe_target, self.options.observe_payoff
 
     def action_space(self, agent: str) -> gymnasium.Space:
         """Defenders: ``Discrete(N_A^f + 1)``; intruders: ``Discrete(intruder_actions)``; or
@@ -511,7 +520,7 @@ class PerimeterDefenseEnv(ParallelEnv):
         discrete = self.action_type == "discrete"
         if group == "intruder":
             return tuple(self.engine.intruder_shapes())
-        return tuple(entry_shapes(self.perception_config, discrete, self.options.observe_target))
+        return tuple(entry_shapes(self.perception_config, discrete, *self._extras))
 
     def _info(self, agent: str) -> dict[str, Any]:
         """Numbers and fixed-shape arrays only, so wrappers can stack them into tensors."""

@@ -97,6 +97,7 @@ class PerimeterDefenseTorchRLEnv(EnvBase):
                         engine.options.perception_config,
                         engine.discrete,
                         engine.observe_target,
+                        engine.observe_payoff,
                     )
                     if group == "defender"
                     else engine.intruder_shapes()
