@@ -86,3 +86,16 @@ def test_one_mappo_iteration_through_experiment(tmp_path, agents):
     # 4-step games: each of the 4 ended within the 16 frames, and each group has its return
     assert len(returns.history) == 1 and set(returns.history[0]) == set(experiment.group_map)
     assert all(math.isfinite(v) for v in returns.history[0].values())
+
+
+def test_experiment_config_gives_the_tasks_settings_then_the_callers():
+    from perimeter_defense.env.benchmarl import FAST_SETTINGS, experiment_config
+
+    config = experiment_config(max_n_iters=3)
+    for name, value in FAST_SETTINGS.items():
+        assert getattr(config, name) == value
+    assert config.max_n_iters == 3
+    assert experiment_config(on_policy_n_minibatch_iters=45).on_policy_n_minibatch_iters == 45
+    with pytest.raises(PerimeterDefenseError, match="no setting 'colour'"):
+        experiment_config(colour="red")
+

@@ -36,6 +36,7 @@ PyTorch, and the TorchRL environment is loaded when BenchMARL builds it.
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
@@ -77,6 +78,8 @@ class TaskConfig:
     intruder_actions: int = 9
     intruder_observed_defenders: int = 5
     render_game: int = 0
+    observe_target: bool = False
+    observe_payoff: bool = False
     max_steps: int | None = None
 
 
@@ -213,6 +216,35 @@ class PerimeterDefenseTask(Task):
         return PerimeterDefenseClass(name=self.name, config=load_config(path))
 
 
+#: The experiment settings :func:`experiment_config` gives, against BenchMARL's defaults
+#: (6,000 frames of 10 games a batch, 45 epochs of 400-frame minibatches: 675 gradient steps,
+#: about a minute an iteration on one core at N = 10, nearly all of it in the updates).
+FAST_SETTINGS: dict[str, Any] = {
+    "on_policy_collected_frames_per_batch": 6000,
+    "on_policy_n_envs_per_worker": 60,
+    "on_policy_n_minibatch_iters": 10,
+    "on_policy_minibatch_size": 1000,
+    "prefer_continuous_actions": False,
+}
+
+
+def experiment_config(**changes: Any) -> Any:
+    """BenchMARL's ``ExperimentConfig`` with this task's settings, then ``changes``.
+
+    60 games stepped together (one batched environment), and PPO's usual 10 epochs of
+    1,000-frame minibatches instead of BenchMARL's 45 epochs of 400 frames: about a fifth of
+    the gradient work per iteration (:data:`FAST_SETTINGS`). Unknown names raise.
+    """
+    from benchmarl.experiment import ExperimentConfig
+
+    config = ExperimentConfig.get_from_yaml()
+    for name, value in {**FAST_SETTINGS, **changes}.items():
+        if not hasattr(config, name):
+            raise PerimeterDefenseError(f"ExperimentConfig has no setting {name!r}")
+        setattr(config, name, value)
+    return config
+
+
 class GroupReturns(Callback):
     """Each group's mean episode return after every collection, printed and kept.
 
@@ -239,3 +271,18 @@ class GroupReturns(Callback):
         if self.show:
             parts = ", ".join(f"{g} {v:+.3f}" for g, v in row.items())
             print(f"iteration {len(self.history)}: mean return {parts}")
+
+
+class CollectionTimes(Callback):
+    """The process's CPU time (``time.process_time``) when each batch is collected.
+
+    The gap between two stamps is one iteration: its training and the next collection
+    (``perimeter_defense.experiments.benchmark_benchmarl`` times iterations with it).
+    """
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.times: list[float] = []
+
+    def on_batch_collected(self, batch: Any) -> None:
+        self.times.append(time.process_time())

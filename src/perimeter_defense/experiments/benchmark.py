@@ -23,6 +23,7 @@ from datetime import datetime, timezone
 import numpy as np
 
 from perimeter_defense.errors import MissingExtraError, PerimeterDefenseError
+from perimeter_defense.experiments.benchmark_benchmarl import SECTION as BENCHMARL_SECTION
 from perimeter_defense.experiments.benchmark_env import SECTION as ENV_SECTION
 from perimeter_defense.experiments.benchmark_games import (
     HUGE_SIZE,
@@ -66,6 +67,7 @@ SECTIONS: list[Section] = [
     ),
     Section("game", "batched game loop, steps per second", game_section),
     ENV_SECTION,
+    BENCHMARL_SECTION,
     Section(
         "learned",
         "learned policies: one decision of a whole team (act = perception + candidate payoffs"

@@ -48,6 +48,11 @@ field_of_view: 3.141592653589793
 intruder_actions: 9
 # nearest defenders in an intruder's observation
 intruder_observed_defenders: 5
+# add target_mask to defender observations: the slot of the intruder chased in the last step
+observe_target: false
+# add payoffs to defender observations: each candidate pair's payoff p* / R (paper eq. 3) and
+# breaching azimuth from the defender's, solved on board
+observe_payoff: false
 # the game of each batch that render() draws for BenchMARL's evaluation videos
 render_game: 0
 # longest evaluation rollout in decision steps (null: ceil(t_max / (dt replan_every)) + 1)
