@@ -48,6 +48,7 @@ from gnn_actor import GraphActor  # noqa: E402
 
 from perimeter_defense import GameConfig, make_policy, play, sample_scenario  # noqa: E402
 from perimeter_defense.env import batched_env, flat_layout, torchrl_env  # noqa: E402
+from perimeter_defense.policies.sampling import candidate_gumbel, pair_gumbel  # noqa: E402
 
 
 class MLPActor(nn.Module):
@@ -115,17 +116,71 @@ def build(args: argparse.Namespace, env) -> dict[str, dict]:
     return out
 
 
-def _act(net: nn.Module, obs: dict, sample: bool, generator: torch.Generator | None):
+#: How the evaluation turns the actor's logits into actions.
+DECODINGS = ("argmax", "sample", "consistent")
+#: Intruder id of the hold action in the fixed noise of ``--decode consistent``.
+HOLD_ID = 2**40
+
+
+def _act(net: nn.Module, obs: dict, decode: str, generator: torch.Generator, noise=None):
+    """Actions by the argmax, by a fresh sample each decision (``sample``), or by a sample
+    with each defender's Gumbel noise fixed per intruder for the game (``consistent``:
+    ``noise`` ``(B, N, N_A^f + 1)``, the decoding of the registry's ``gnn-sampled``)."""
     logits = net(
         torch.from_numpy(obs["observation"]),
         torch.from_numpy(obs.get("neighbours", np.zeros(obs["alive"].shape + (0,), np.int64))),
         torch.from_numpy(obs.get("neighbour_mask", np.zeros(obs["alive"].shape + (0,), bool))),
     )
     logits = logits.masked_fill(~torch.from_numpy(obs["action_mask"]), -torch.inf)
-    if not sample:
+    if decode == "argmax":
         return logits.argmax(-1).numpy()
+    if decode == "consistent":
+        return (logits + torch.from_numpy(noise).to(logits.dtype)).argmax(-1).numpy()
     probs = torch.softmax(logits, -1).reshape(-1, logits.shape[-1])
     return torch.multinomial(probs, 1, generator=generator).reshape(logits.shape[:-1]).numpy()
+
+
+def _fixed_noise(env, key: int) -> np.ndarray:
+    """Gumbel noise of every defender's slots and hold, a function of (game, defender,
+    intruder) only, so a defender that sees the same intruders again draws the same."""
+    candidates = env.perception().candidates
+    hold = np.full(candidates.shape[:-1] + (1,), HOLD_ID, dtype=np.int64)
+    return candidate_gumbel(key, np.concatenate([candidates, hold], axis=-1))
+
+
+class ConsistentExplorer(nn.Module):
+    """The defenders' actions while collecting, drawn with noise fixed for each episode.
+
+    ``argmax(logits + g)``, ``g`` each defender's Gumbel noise for each intruder (and hold),
+    a function of (episode, defender, intruder) only: at each decision the action is a sample
+    of the actor's softmax, as PPO assumes (its log-probability is the softmax's), but a
+    defender that sees the same intruders again draws the same, so it keeps a pursuit instead
+    of switching back and forth. A game's episode key is drawn anew when it starts
+    (``engine.cycles == 0``). Used only to collect; the loss reads the ``ProbabilisticActor``.
+    """
+
+    def __init__(self, net: nn.Module, engine, seed: int) -> None:
+        super().__init__()
+        self.net, self.engine = net, engine
+        self.rng = np.random.default_rng(seed)
+        self.keys = self.rng.integers(2**62, size=engine.num_envs, dtype=np.int64)
+
+    def forward(self, observation, neighbours, neighbour_mask, mask):
+        fresh = self.engine.cycles == 0
+        self.keys[fresh] = self.rng.integers(2**62, size=int(fresh.sum()), dtype=np.int64)
+        candidates = self.engine.perception().candidates
+        hold = np.full(candidates.shape[:-1] + (1,), HOLD_ID, dtype=np.int64)
+        ids = np.concatenate([candidates, hold], axis=-1)
+        noise = pair_gumbel(
+            0, self.keys[:, None, None], np.arange(ids.shape[1])[None, :, None], np.maximum(ids, 0)
+        )
+        logits = self.net(observation, neighbours, neighbour_mask)
+        logits = logits.masked_fill(~mask.bool(), -torch.inf)
+        action = (logits + torch.from_numpy(noise).to(logits.dtype).reshape(logits.shape)).argmax(
+            -1
+        )
+        log_prob = torch.log_softmax(logits, -1).gather(-1, action.unsqueeze(-1)).squeeze(-1)
+        return action, log_prob
 
 
 def evaluate(
@@ -134,7 +189,7 @@ def evaluate(
     """Captures per held-out game of the learned defenders (``(eval_games,)``).
 
     The intruders play the paper's equilibrium strategy, or the learned intruder actor
-    (``against_learned``). Actions are the argmax, or drawn with a fixed seed (``--sample``).
+    (``against_learned``). Actions are decoded by ``args.decode`` (a fixed seed).
     """
     agents = "both" if against_learned else "defenders"
     env = batched_env(
@@ -148,15 +203,19 @@ def evaluate(
     )
     obs = env.reset(seed=args.eval_seed)
     generator = torch.Generator().manual_seed(0)
+    intruder = "argmax" if args.decode == "argmax" else "sample"
     with torch.no_grad():
         while not env.done.all():
+            noise = _fixed_noise(env, 0) if args.decode == "consistent" else None
             if against_learned:
                 actions = {
-                    g: _act(nets[g], obs[g], args.sample, generator)
-                    for g in ("defender", "intruder")
+                    "defender": _act(
+                        nets["defender"], obs["defender"], args.decode, generator, noise
+                    ),
+                    "intruder": _act(nets["intruder"], obs["intruder"], intruder, generator),
                 }
             else:
-                actions = _act(nets["defender"], obs, args.sample, generator)
+                actions = _act(nets["defender"], obs, args.decode, generator, noise)
             obs, *_ = env.step(actions)
     return env.captures().astype(float)
 
@@ -204,7 +263,17 @@ def train(args: argparse.Namespace) -> dict:
     )
     parts = build(args, env)
     nets = {g: p["net"] for g, p in parts.items()}
-    policy = TensorDictSequential(*(p["actor"] for p in parts.values()))
+    actors = [p["actor"] for p in parts.values()]
+    if args.explore == "consistent":  # the defenders collect with noise fixed per episode
+        actors[0] = TensorDictModule(
+            ConsistentExplorer(parts["defender"]["net"], env.engine, args.seed),
+            in_keys=[
+                ("defender", k)
+                for k in ("observation", "neighbours", "neighbour_mask", "action_mask")
+            ],
+            out_keys=[("defender", "action"), ("defender", "action_log_prob")],
+        )
+    policy = TensorDictSequential(*actors)
     frames_per_batch = args.envs * args.horizon
     collector = Collector(env, policy, frames_per_batch=frames_per_batch, total_frames=-1)
     losses = {g: make_loss(p, g, args) for g, p in parts.items()}
@@ -339,8 +408,8 @@ def evaluate_saved(args: argparse.Namespace) -> dict:
         "settings": {k: str(v) for k, v in vars(args).items()},
         "random": {"fraction_caught": float(baseline.mean() / args.n)},
     }
-    for label, sample in (("argmax", False), ("sampled", True)):
-        args.sample = sample
+    for label in DECODINGS:
+        args.decode = label
         learned = evaluate(nets, args)
         out[label] = {
             "fraction_caught": float(learned.mean() / args.n),
@@ -349,7 +418,7 @@ def evaluate_saved(args: argparse.Namespace) -> dict:
         }
     out["per_game_random"] = baseline.tolist()
     (args.out / "eval.json").write_text(json.dumps(out, indent=2))
-    print(json.dumps({k: out[k]["fraction_caught"] for k in ("random", "argmax", "sampled")}))
+    print(json.dumps({k: out[k]["fraction_caught"] for k in ("random", *DECODINGS)}))
     return out
 
 
@@ -374,6 +443,13 @@ def main(argv: list[str] | None = None) -> dict:
         action="store_true",
         help="defenders observe each candidate pair's payoff and breaching point",
     )
+    parser.add_argument(
+        "--explore",
+        choices=("sample", "consistent"),
+        default="sample",
+        help="how the defenders draw actions while collecting: a fresh sample of the actor's"
+        " softmax each decision, or one with noise fixed per (episode, defender, intruder)",
+    )
     parser.add_argument("--envs", type=int, default=64, help="games per batch (B)")
     parser.add_argument("--horizon", type=int, default=32, help="decision steps per batch")
     parser.add_argument("--replan-every", type=int, default=10, help="game steps per decision")
@@ -388,7 +464,13 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--eval-games", type=int, default=64)
     parser.add_argument("--eval-seed", type=int, default=100_000)
     parser.add_argument("--eval-every", type=float, default=60.0, help="CPU seconds between evals")
-    parser.add_argument("--sample", action="store_true", help="evaluate drawn, not argmax, actions")
+    parser.add_argument(
+        "--decode",
+        choices=DECODINGS,
+        default="argmax",
+        help="evaluation actions: argmax, a fresh sample each decision, or a sample with noise"
+        " fixed per (game, defender, intruder) (consistent)",
+    )
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--quick", action="store_true", help="a few seconds, tiny sizes")

@@ -98,4 +98,3 @@ def test_experiment_config_gives_the_tasks_settings_then_the_callers():
     assert experiment_config(on_policy_n_minibatch_iters=45).on_policy_n_minibatch_iters == 45
     with pytest.raises(PerimeterDefenseError, match="no setting 'colour'"):
         experiment_config(colour="red")
-

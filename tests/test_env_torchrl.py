@@ -91,7 +91,15 @@ def _example(name: str):
     return module
 
 
-@pytest.mark.parametrize("extra", [[], ["--agents", "both"], ["--actor", "mlp"]])
+@pytest.mark.parametrize(
+    "extra",
+    [
+        [],
+        ["--agents", "both"],
+        ["--actor", "mlp"],
+        ["--observe-payoff", "--observe-target", "--explore", "consistent"],
+    ],
+)
 def test_quick_mappo_example_trains(tmp_path, extra):
     module = _example("mappo_torchrl")
     threads = torch.get_num_threads()
@@ -109,7 +117,7 @@ def test_quick_mappo_example_trains(tmp_path, extra):
     saved = module.main(
         ["--quick", "--out", str(tmp_path), "--evaluate", str(tmp_path / "actor.pt"), *extra]
     )
-    assert len(saved["sampled"]["per_game"]) == 4 and (tmp_path / "eval.json").exists()
+    assert len(saved["consistent"]["per_game"]) == 4 and (tmp_path / "eval.json").exists()
 
 
 def test_graph_actor_uses_the_neighbours():
