@@ -155,8 +155,9 @@ class ConsistentExplorer(nn.Module):
     a function of (episode, defender, intruder) only: at each decision the action is a sample
     of the actor's softmax, as PPO assumes (its log-probability is the softmax's), but a
     defender that sees the same intruders again draws the same, so it keeps a pursuit instead
-    of switching back and forth. A game's episode key is drawn anew when it starts
-    (``engine.cycles == 0``). Used only to collect; the loss reads the ``ProbabilisticActor``.
+    of switching back and forth. A game's episode key is drawn anew when its decision count
+    (``engine.cycles``) falls, a reset. Used only to collect; the loss reads the
+    ``ProbabilisticActor``.
     """
 
     def __init__(self, net: nn.Module, engine, seed: int) -> None:
@@ -164,9 +165,11 @@ class ConsistentExplorer(nn.Module):
         self.net, self.engine = net, engine
         self.rng = np.random.default_rng(seed)
         self.keys = self.rng.integers(2**62, size=engine.num_envs, dtype=np.int64)
+        self.cycles = np.zeros(engine.num_envs, dtype=np.int64)
 
     def forward(self, observation, neighbours, neighbour_mask, mask):
-        fresh = self.engine.cycles == 0
+        fresh = self.engine.cycles < self.cycles
+        self.cycles = self.engine.cycles.copy()
         self.keys[fresh] = self.rng.integers(2**62, size=int(fresh.sum()), dtype=np.int64)
         candidates = self.engine.perception().candidates
         hold = np.full(candidates.shape[:-1] + (1,), HOLD_ID, dtype=np.int64)

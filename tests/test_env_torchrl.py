@@ -199,3 +199,29 @@ def test_torchrl_refuses_an_impossible_batch_before_building_it():
 
     with pytest.raises(PerimeterDefenseError, match="exceeds the limit"):
         torchrl_env(num_envs=10**6)
+
+
+def test_consistent_explorer_samples_the_softmax_with_noise_fixed_per_episode():
+    module = _example("mappo_torchrl")
+    from perimeter_defense.env import flat_layout
+    from perimeter_defense.sim.perception import PerceptionConfig
+
+    torch.manual_seed(0)
+    net = _example("gnn_actor").GraphActor(flat_layout(PerceptionConfig(), True), 8, 1)
+    env = torchrl_env(num_envs=3, seed=0, n_defenders=5)
+    td = env.reset()
+    explorer = module.ConsistentExplorer(net, env.engine, seed=0)
+    keys = [td["defender", k] for k in ("observation", "neighbours", "neighbour_mask")]
+    mask = td["defender", "action_mask"]
+    action, log_prob = explorer(*keys, mask)
+    assert mask.gather(-1, action.unsqueeze(-1)).all()  # only legal actions
+    logits = net(*keys).masked_fill(~mask.bool(), -torch.inf)
+    expected = torch.distributions.Categorical(logits=logits).log_prob(action)
+    torch.testing.assert_close(log_prob, expected)
+    again, _ = explorer(*keys, mask)  # same episode, same state: the same draw
+    torch.testing.assert_close(again, action)
+    drawn = []
+    for _ in range(5):  # every game starts a new episode: new keys
+        explorer.cycles[:] = 1
+        drawn.append(explorer(*keys, mask)[0])
+    assert any(not torch.equal(d, action) for d in drawn)
