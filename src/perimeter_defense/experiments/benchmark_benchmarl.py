@@ -32,7 +32,8 @@ def _iteration_seconds(settings: dict[str, Any], iterations: int, quick: bool) -
         experiment_config,
     )
 
-    task = PerimeterDefenseTask.PERIMETER_DEFENSE.get_from_yaml()
+    # an enum member of BenchMARL's Task (its value is None to the type checker)
+    task = PerimeterDefenseTask.PERIMETER_DEFENSE.get_from_yaml()  # type: ignore[attr-defined]
     task.config.update(n_defenders=3 if quick else N)
     with tempfile.TemporaryDirectory() as folder:
         config = experiment_config(
