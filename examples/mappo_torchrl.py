@@ -262,6 +262,7 @@ def train(args: argparse.Namespace) -> dict:
         agents=args.agents,
         observe_target=args.observe_target,
         observe_payoff=args.observe_payoff,
+        reward_sharing=args.reward_sharing,
         seed=args.seed,
     )
     parts = build(args, env)
@@ -452,6 +453,12 @@ def main(argv: list[str] | None = None) -> dict:
         default="sample",
         help="how the defenders draw actions while collecting: a fresh sample of the actor's"
         " softmax each decision, or one with noise fixed per (episode, defender, intruder)",
+    )
+    parser.add_argument(
+        "--reward-sharing",
+        choices=("team", "own"),
+        default="team",
+        help="each defender's reward: the team's, or its own captures and the team's intrusions",
     )
     parser.add_argument("--envs", type=int, default=64, help="games per batch (B)")
     parser.add_argument("--horizon", type=int, default=32, help="decision steps per batch")

@@ -178,3 +178,38 @@ def test_observe_payoff_gives_each_candidate_pairs_payoff_and_aim(observation_ty
     parallel_api_test(parallel_env(observe_payoff=True, observation_type=observation_type, **SMALL))
     with pytest.raises(PerimeterDefenseError, match="observe_payoff must be a bool; got 'yes'"):
         parallel_env(observe_payoff="yes")
+
+
+def test_own_rewards_credit_the_capturer_and_share_intrusions():
+    team = batched_env(8, n_defenders=4, scenario="annulus", replan_every=5, seed=0)
+    own = batched_env(8, n_defenders=4, scenario="annulus", replan_every=5, reward_sharing="own")
+    team.reset(seed=2)
+    own.reset(seed=2)
+    credited = 0
+    while not team.done.all():
+        actions = team.expert_actions()
+        before = own.game.captured_by.copy()
+        _, reward, *_ = team.step(actions)
+        _, same, *_ = own.step(actions)
+        np.testing.assert_array_equal(reward, same)  # the group's team reward is unchanged
+        np.testing.assert_array_equal(team.defender_rewards, np.repeat(reward[:, None], 4, 1))
+        fresh = (own.game.captured_by >= 0) & (before < 0)
+        intrusions = fresh.sum(1) - reward  # team reward = captures - intrusions (1, 1)
+        for g, i in zip(*np.nonzero(np.ones((8, 4), bool))):
+            mine = float((own.game.captured_by[g][fresh[g]] == i).sum())
+            assert own.defender_rewards[g, i] == mine - intrusions[g]
+            credited += int(mine)
+    assert credited > 0
+    with pytest.raises(PerimeterDefenseError, match="reward_sharing must be one of team, own"):
+        batched_env(2, reward_sharing="shared")
+
+
+def test_own_rewards_reach_pettingzoo_agents():
+    e = parallel_env(reward_sharing="own", **SMALL)
+    e.reset(seed=0)
+    while e.agents:
+        _, rewards, *_ = e.step(e.expert_actions())
+        for agent, value in rewards.items():
+            group, i = e._member[agent]
+            if group == "defender":
+                assert value == e.engine.defender_rewards[0, i]

@@ -225,3 +225,19 @@ def test_consistent_explorer_samples_the_softmax_with_noise_fixed_per_episode():
         explorer.cycles[:] = 1
         drawn.append(explorer(*keys, mask)[0])
     assert any(not torch.equal(d, action) for d in drawn)
+
+
+def test_own_rewards_are_each_defenders_in_the_tensordict():
+    env = torchrl_env(num_envs=8, seed=0, n_defenders=4, reward_sharing="own", replan_every=5)
+    td = env.reset()
+    seen = False
+    for _ in range(400):
+        td.set(("defender", "action"), torch.from_numpy(env.engine.expert_actions()))
+        td = env.step(td)
+        got = td["next", "defender", "reward"].squeeze(-1).numpy()
+        np.testing.assert_array_equal(got, env.engine.defender_rewards.astype(np.float32))
+        seen |= bool((got != got[:, :1]).any())  # the capturer's differs from its teammates'
+        td = td["next"]
+        if env.engine.done.all():
+            break
+    assert seen

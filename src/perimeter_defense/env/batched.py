@@ -144,6 +144,8 @@ class BatchedEnv:
         self.terminated = np.zeros(b, dtype=bool)
         self.truncated = np.zeros(b, dtype=bool)
         self.targets = np.full((b, n), -1, dtype=np.int64)
+        #: each defender's reward of the last step (``reward_sharing``), ``(B, N)``
+        self.defender_rewards = np.zeros((b, n))
         self.config: GameConfig = self.options.game_config
         self._rng = np.random.default_rng(seed)
         self._game: Game | None = None
@@ -189,6 +191,7 @@ class BatchedEnv:
         self.terminated[:] = False
         self.truncated[:] = False
         self.targets[:] = -1
+        self.defender_rewards[:] = 0.0
         return self.observation()
 
     def reset_games(self, which: np.ndarray) -> Any:
@@ -207,6 +210,7 @@ class BatchedEnv:
             self.terminated[which] = False
             self.truncated[which] = False
             self.targets[which] = -1
+            self.defender_rewards[which] = 0.0
         return self.observation()
 
     def _draw_seed(self, k: int) -> int:
@@ -270,6 +274,7 @@ class BatchedEnv:
             )
         frozen = self.done.copy()
         before = _tally(game)
+        captured_before = game.captured_by.copy() if self.options.reward_sharing == "own" else None
         if "defender" in self.groups:
             targets, headings = self._defender_orders(actions["defender"])
         else:
@@ -292,6 +297,9 @@ class BatchedEnv:
         reward = self.options.capture_reward * (captures - before[0])
         reward = reward - self.options.intrusion_penalty * (intrusions - before[1])
         reward = np.where(frozen, 0.0, reward)
+        self.defender_rewards = self._defender_rewards(
+            reward, captured_before, intrusions - before[1]
+        )
         terminated = ~game.intruder_alive.any(axis=1) | ~game.defender_alive.any(axis=1)
         out_of_time = game.time >= game.t_max - 1e-9
         if self.options.max_cycles is not None:
@@ -301,6 +309,24 @@ class BatchedEnv:
         rewards = {"defender": reward, "intruder": -reward}
         out_reward: Any = rewards[self.groups[0]] if len(self.groups) == 1 else rewards
         return self.observation(), out_reward, self.terminated.copy(), self.truncated.copy()
+
+    def _defender_rewards(
+        self, team: np.ndarray, captured_before: np.ndarray | None, intrusions: np.ndarray
+    ) -> np.ndarray:
+        """``(B, N)``: the team reward for everyone, or (``own``) each defender's captures of
+        this step and the team's intrusions."""
+        b, n = self.num_envs, self.n_defenders
+        if captured_before is None:
+            return np.broadcast_to(team[:, None], (b, n)).copy()
+        game = self.game
+        fresh = (game.captured_by >= 0) & (captured_before < 0)
+        own = np.zeros((b, n))
+        rows, cols = np.nonzero(fresh)
+        np.add.at(own, (rows, game.captured_by[rows, cols]), 1.0)
+        # a game frozen before this step moved nothing: no capture, no intrusion, zero
+        return (
+            self.options.capture_reward * own - self.options.intrusion_penalty * intrusions[:, None]
+        )
 
     def _defender_orders(self, actions: Any) -> tuple[np.ndarray, np.ndarray | None]:
         game = self.game

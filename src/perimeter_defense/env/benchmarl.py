@@ -80,6 +80,7 @@ class TaskConfig:
     render_game: int = 0
     observe_target: bool = False
     observe_payoff: bool = False
+    reward_sharing: str = "team"
     max_steps: int | None = None
 
 

@@ -28,6 +28,9 @@ RENDER_MODES = ("rgb_array", "human")
 #: Who learns: the defenders (the intruders play their strategy, the paper's equilibrium
 #: one by default), the intruders (the defenders hold unless driven from outside), or both.
 AGENT_MODES = ("defenders", "intruders", "both")
+#: Each defender's reward: the team's (every capture and intrusion), or its own captures and
+#: the team's intrusions (nobody owns an intrusion).
+REWARD_SHARING = ("team", "own")
 
 _GAME_FIELDS = tuple(f.name for f in fields(GameConfig))
 _PERCEPTION_FIELDS = tuple(f.name for f in fields(PerceptionConfig))
@@ -53,6 +56,7 @@ OPTIONS = sorted(
         "render_game",
         "observe_target",
         "observe_payoff",
+        "reward_sharing",
     )
     + _GAME_FIELDS
     + _PERCEPTION_FIELDS
@@ -88,6 +92,8 @@ class EnvOptions:
     """Add ``target_mask`` to defender observations: which slot holds the current target."""
     observe_payoff: bool = False
     """Add ``payoffs`` to defender observations: each candidate pair's payoff and aim."""
+    reward_sharing: str = "team"
+    """Each defender's reward: ``team`` or ``own`` (its captures, the team's intrusions)."""
 
     @property
     def discrete(self) -> bool:
@@ -124,6 +130,7 @@ def parse_options(
     render_game: int = 0,
     observe_target: bool = False,
     observe_payoff: bool = False,
+    reward_sharing: str = "team",
     **kwargs: Any,
 ) -> EnvOptions:
     """Check the options of environment ``name``; anything unknown raises.
@@ -205,6 +212,10 @@ def parse_options(
             f" {intruder_observed_defenders:,}"
         )
     count("render_game", render_game)
+    if reward_sharing not in REWARD_SHARING:
+        raise PerimeterDefenseError(
+            f"reward_sharing must be one of {', '.join(REWARD_SHARING)}; got {reward_sharing!r}"
+        )
     for flag, value in (("observe_target", observe_target), ("observe_payoff", observe_payoff)):
         if not isinstance(value, (bool, np.bool_)):
             raise PerimeterDefenseError(f"{flag} must be a bool; got {value!r}")
@@ -227,6 +238,7 @@ def parse_options(
         render_game=int(render_game),
         observe_target=bool(observe_target),
         observe_payoff=bool(observe_payoff),
+        reward_sharing=reward_sharing,
     )
 
 

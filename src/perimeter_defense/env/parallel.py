@@ -46,10 +46,11 @@ features, ``int8`` masks):
     TorchRL's ``PettingZooWrapper(use_mask=True)`` reads it.
 
 Rewards: a team reward, the same for every agent: ``capture_reward`` per capture minus
-``intrusion_penalty`` per intrusion during the step. A captured defender is terminated once
-and leaves ``agents``; when no intruder is left every agent terminates; at the horizon
-``t_max`` the rest are truncated. One environment step is ``replan_every`` game steps, cut
-short by any capture or intrusion, exactly as
+``intrusion_penalty`` per intrusion during the step (``reward_sharing="own"``: a defender
+gets ``capture_reward`` for its own capture only, and the team's intrusion penalty). A
+captured defender is terminated once and leaves ``agents``; when no intruder is left every
+agent terminates; at the horizon ``t_max`` the rest are truncated. One environment step is
+``replan_every`` game steps, cut short by any capture or intrusion, exactly as
 :func:`~perimeter_defense.policies.rollout.play` replans.
 
 Infos hold numbers and fixed-shape arrays only: each agent's communication ``neighbours``
@@ -374,7 +375,10 @@ class PerimeterDefenseEnv(ParallelEnv):
         rewards, terminations, truncations = {}, {}, {}
         for agent in acting:
             group, i = self._member[agent]
-            rewards[agent] = float(rewards_by_group[group][0])
+            if group == "defender":  # the team's, or its own (reward_sharing)
+                rewards[agent] = float(engine.defender_rewards[0, i])
+            else:
+                rewards[agent] = float(rewards_by_group[group][0])
             alive = game.defender_alive if group == "defender" else game.intruder_alive
             terminations[agent] = over or not bool(alive[0, i])
             truncations[agent] = not terminations[agent] and cut

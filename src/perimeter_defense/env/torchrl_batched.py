@@ -20,7 +20,8 @@ env holds ``B`` games (:class:`~perimeter_defense.env.batched.BatchedEnv`); each
   state for centralised critics;
 - ``("defender", "action")``: ``(B, N)`` int64 slot (discrete) or ``(B, N, 1)`` float32
   breaching angle (continuous);
-- ``("defender", "reward")`` ``(B, N, 1)``: the team reward, the same for every agent;
+- ``("defender", "reward")`` ``(B, N, 1)``: the team reward, the same for every agent
+  (``reward_sharing="own"``: each defender's own captures and the team's intrusions);
 - ``done``, ``terminated``, ``truncated`` ``(B, 1)``: per game. ``reset`` with a ``"_reset"``
   mask (what ``rollout(..., break_when_any_done=False)`` and collectors send) draws only the
   finished games anew; the others go on.
@@ -208,8 +209,12 @@ class PerimeterDefenseTorchRLEnv(EnvBase):
             }
             values["alive"] = torch.from_numpy(arrays["alive"][..., None].copy()).to(device)
             if reward is not None:
-                team = torch.as_tensor(reward[group], dtype=torch.float32, device=device)
-                values["reward"] = team.view(b, 1, 1).expand(b, n, 1).clone()
+                if group == "defender":  # the team's, or each one's own (reward_sharing)
+                    own = engine.defender_rewards[..., None].astype(np.float32)
+                    values["reward"] = torch.from_numpy(own).to(device)
+                else:
+                    team = torch.as_tensor(reward[group], dtype=torch.float32, device=device)
+                    values["reward"] = team.view(b, 1, 1).expand(b, n, 1).clone()
             if engine.discrete:
                 self.action_spec[group, "action"].update_mask(values["action_mask"])
             out[group] = TensorDict(values, batch_size=(b, n), device=device)

@@ -53,6 +53,9 @@ observe_target: false
 # add payoffs to defender observations: each candidate pair's payoff p* / R (paper eq. 3) and
 # breaching azimuth from the defender's, solved on board
 observe_payoff: false
+# each defender's reward: team (every capture and intrusion) or own (its own capture, the
+# team's intrusions)
+reward_sharing: team
 # the game of each batch that render() draws for BenchMARL's evaluation videos
 render_game: 0
 # longest evaluation rollout in decision steps (null: ceil(t_max / (dt replan_every)) + 1)
