@@ -143,9 +143,14 @@ def _act(net: nn.Module, obs: dict, decode: str, generator: torch.Generator, noi
 def _fixed_noise(env, key: int) -> np.ndarray:
     """Gumbel noise of every defender's slots and hold, a function of (game, defender,
     intruder) only, so a defender that sees the same intruders again draws the same."""
-    candidates = env.perception().candidates
+    return candidate_gumbel(key, _action_ids(env))
+
+
+def _action_ids(engine) -> np.ndarray:
+    """``(B, N, N_A^f + 1)``: the intruder index of each defender's action, hold as HOLD_ID."""
+    candidates = engine.perception().candidates
     hold = np.full(candidates.shape[:-1] + (1,), HOLD_ID, dtype=np.int64)
-    return candidate_gumbel(key, np.concatenate([candidates, hold], axis=-1))
+    return np.concatenate([candidates, hold], axis=-1)
 
 
 class ConsistentExplorer(nn.Module):
@@ -171,9 +176,7 @@ class ConsistentExplorer(nn.Module):
         fresh = self.engine.cycles < self.cycles
         self.cycles = self.engine.cycles.copy()
         self.keys[fresh] = self.rng.integers(2**62, size=int(fresh.sum()), dtype=np.int64)
-        candidates = self.engine.perception().candidates
-        hold = np.full(candidates.shape[:-1] + (1,), HOLD_ID, dtype=np.int64)
-        ids = np.concatenate([candidates, hold], axis=-1)
+        ids = _action_ids(self.engine)
         noise = pair_gumbel(
             0, self.keys[:, None, None], np.arange(ids.shape[1])[None, :, None], np.maximum(ids, 0)
         )
